@@ -1,0 +1,1 @@
+"""Physics backends for ``DroneRacingEnv``; found by name through the registry."""

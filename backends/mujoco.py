@@ -1,0 +1,95 @@
+"""MuJoCo backend: one model holding every drone, one ``mj_step`` per substep.
+
+The MJCF is generated in code from ``DroneParams``: one free body per drone
+with the preset's mass and principal inertia, contacts disabled (drones pass
+through each other; ground and gate collisions are race logic in the core),
+no air. At each physics substep the shared ``RateController`` turns the CTBR
+command into a body thrust and torque, applied to all drones at once through
+``xfrc_applied``. State is read as array views of ``qpos``/``qvel``: MuJoCo's
+free-joint angular velocity is already in the body frame and its quaternion
+is scalar-first, as ``DroneState`` wants.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from icarus.control import RateController
+from icarus.drone import DroneParams
+from icarus.env import DroneRacingEnv
+from icarus.state import GRAVITY, DroneState, quat_to_rotmat
+
+
+def drone_mjcf(params: DroneParams, num_drones: int, timestep: float) -> str:
+    """MJCF text for ``num_drones`` copies of ``params``."""
+    ixx, iyy, izz = params.inertia
+    arm = params.arm_length / np.sqrt(2.0)
+    rotor = 0.4 * params.arm_length
+    body = params.arm_length * 0.35
+    bodies = []
+    for i in range(num_drones):
+        rotors = "".join(
+            f'<geom type="cylinder" size="{rotor:.4f} 0.005" pos="{sx * arm:.4f} {sy * arm:.4f} '
+            f'0.01" rgba=".2 .2 .2 .6"/>'
+            for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))
+        )
+        bodies.append(
+            f'<body name="drone{i}" pos="0 0 1"><freejoint/>'
+            f'<inertial pos="0 0 0" mass="{params.mass}" diaginertia="{ixx} {iyy} {izz}"/>'
+            f'<geom type="box" size="{body:.4f} {body / 2:.4f} {body / 5:.4f}" rgba=".8 .2 .1 1"/>'
+            f'<geom type="box" size="{arm:.4f} 0.005 0.004" euler="0 0 45"/>'
+            f'<geom type="box" size="{arm:.4f} 0.005 0.004" euler="0 0 -45"/>'
+            f"{rotors}</body>"
+        )
+    return (
+        '<mujoco model="icarus">'
+        f'<option timestep="{timestep}" integrator="RK4" gravity="0 0 {-GRAVITY}" '
+        'density="0" viscosity="0"><flag contact="disable"/></option>'
+        '<default><geom contype="0" conaffinity="0" mass="0"/></default>'
+        f"<worldbody>{''.join(bodies)}</worldbody></mujoco>"
+    )
+
+
+class MujocoRaceEnv(DroneRacingEnv):
+    """``DroneRacingEnv`` on MuJoCo; all ``num_envs`` drones in one model."""
+
+    backend_name = "mujoco"
+
+    def physics_init(self) -> None:
+        n = self.num_envs
+        self.model = mujoco.MjModel.from_xml_string(
+            drone_mjcf(self.drone, n, self.physics_dt)
+        )
+        self.data = mujoco.MjData(self.model)
+        if self.model.nq != 7 * n or self.model.nv != 6 * n:
+            raise RuntimeError("generated model does not have one free joint per drone")
+        self._qpos = self.data.qpos.reshape(n, 7)  # views into MuJoCo's buffers
+        self._qvel = self.data.qvel.reshape(n, 6)
+        self._xfrc = self.data.xfrc_applied[1:]  # body 0 is the world
+        self.controller = RateController(self.drone, n, self.physics_dt)
+
+    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+        self._qpos[env_ids, 0:3] = state.position
+        self._qpos[env_ids, 3:7] = state.quaternion
+        self._qvel[env_ids, 0:3] = state.velocity
+        self._qvel[env_ids, 3:6] = state.angular_velocity
+        self.data.qacc_warmstart[:] = 0.0
+        self.controller.reset(env_ids)
+
+    def physics_step(self, command: np.ndarray) -> None:
+        qpos, qvel, xfrc = self._qpos, self._qvel, self._xfrc
+        for _ in range(self.substeps):
+            thrust, torque_body = self.controller.step(command, qvel[:, 3:6])
+            rotmat = quat_to_rotmat(qpos[:, 3:7])
+            xfrc[:, 0:3] = rotmat[:, :, 2] * thrust[:, None]
+            xfrc[:, 3:6] = np.einsum("nij,nj->ni", rotmat, torque_body)
+            mujoco.mj_step(self.model, self.data)
+
+    def physics_state(self) -> DroneState:
+        return DroneState(
+            position=self._qpos[:, 0:3].copy(),
+            quaternion=self._qpos[:, 3:7].copy(),
+            velocity=self._qvel[:, 0:3].copy(),
+            angular_velocity=self._qvel[:, 3:6].copy(),
+        )

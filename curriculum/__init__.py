@@ -1,0 +1,1 @@
+"""Curriculum callbacks for training."""

@@ -1,0 +1,51 @@
+"""ICARUS: drone-racing reinforcement learning with swappable physics backends."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+from .env import DroneRacingEnv, EnvConfig
+from .observation import OBS_DIM, OBS_LAYOUT
+from .track import Gate, Track, get_track
+
+__version__ = "0.1.0"
+__all__ = [
+    "DroneRacingEnv",
+    "EnvConfig",
+    "Gate",
+    "OBS_DIM",
+    "OBS_LAYOUT",
+    "Track",
+    "get_track",
+    "make_env",
+]
+
+
+def make_env(
+    backend: str = "mujoco",
+    track: str | Track = "straight-3",
+    num_envs: int = 1,
+    seed: int | None = None,
+    config: EnvConfig | dict | None = None,
+    **overrides: Any,
+) -> DroneRacingEnv:
+    """A batched racing env on ``backend`` (a registered name), ``num_envs`` drones.
+
+    ``config`` (an ``EnvConfig`` or a dict) and keyword ``overrides`` of its
+    fields set everything else, for example ``drone="crazyflie"``,
+    ``random_start_gate=True`` or ``physics_hz=240, control_hz=30``.
+    """
+    from .registry import get_backend
+
+    cls = get_backend(backend)
+    return cls(track=track, num_envs=num_envs, seed=seed, config=config, **overrides)
+
+
+def _make_vec(num_envs: int = 1, **kwargs: Any) -> DroneRacingEnv:
+    return make_env(num_envs=num_envs, **kwargs)
+
+
+if "icarus/Race-v0" not in gym.registry:
+    gym.register(id="icarus/Race-v0", vector_entry_point="icarus:_make_vec")

@@ -1,0 +1,381 @@
+"""``DroneRacingEnv``: the abstract, batched racing environment.
+
+One instance flies ``num_envs`` independent drones; every array has the env
+index first. The base class owns the race (track, gates, observation,
+reward, termination, resets) by composing the pure functions of
+``race``, ``observation`` and ``reward``; a backend subclass owns only
+physics, through three hooks:
+
+- ``physics_reset(env_ids, state)``: put the drones ``env_ids`` in ``state``;
+- ``physics_step(command)``: advance every drone one control period under
+  the (N, 4) CTBR command (mass-normalized thrust m/s^2, body rates rad/s);
+- ``physics_state()``: the current ``DroneState`` of all drones.
+
+Optional: ``physics_close()``, ``render()``.
+
+Vector semantics: ``autoreset_mode`` is ``SAME_STEP``. When an env
+terminates or truncates, ``step`` returns the first observation of its next
+episode, the last observation of the finished one in ``info["final_obs"]``
+(masked by ``info["_final_obs"]``), and the finished episode's statistics in
+the other ``info`` arrays. This matches stable-baselines3's ``VecEnv``
+contract, which the adapter in ``icarus.policies.sb3`` relies on.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .control import action_to_command, check_actions_finite
+from .drone import DroneParams, get_preset
+from .errors import IcarusUserError
+from .observation import LOOKAHEAD_GATES, OBS_DIM, build_observation
+from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events, lookahead_gates
+from .reward import RewardConfig, RewardShaper, progress_potential
+from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
+from .track import Track, format_validation_error, get_track
+
+
+class EnvConfig(BaseModel):
+    """Everything about an env that is not the track or the backend."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    drone: str = Field("racer", description="Drone preset: 'racer' or 'crazyflie'.")
+    physics_hz: int = Field(500, ge=50, le=20_000, description="Physics rate, Hz.")
+    control_hz: int = Field(50, ge=1, le=1000, description="Policy rate, Hz.")
+    episode_time: float = Field(
+        10.0, gt=0, le=3600, allow_inf_nan=False, description="Time limit (truncation), s."
+    )
+    random_start_gate: bool = Field(
+        False,
+        description="Start each episode just past a random gate k, targeting gate k+1 "
+        "(or at the track's start pose, drawn like one more gate).",
+    )
+    start_position_noise: float = Field(
+        0.1, ge=0, le=2, allow_inf_nan=False, description="Uniform +- noise on start x, y, z, m."
+    )
+    start_yaw_noise: float = Field(
+        0.1, ge=0, le=3.2, allow_inf_nan=False, description="Uniform +- noise on start yaw, rad."
+    )
+    imu_accel_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, m/s^2.")
+    imu_gyro_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, rad/s.")
+    hover_tolerance: float = Field(
+        0.3, gt=0, allow_inf_nan=False,
+        description="Hover task: success if within this distance of the target at the time limit.",
+    )
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+
+    @model_validator(mode="after")
+    def _rates(self) -> EnvConfig:
+        if self.physics_hz % self.control_hz:
+            raise ValueError(
+                f"physics_hz ({self.physics_hz}) must be a whole multiple of control_hz "
+                f"({self.control_hz}); for example {self.control_hz * 10}"
+            )
+        return self
+
+    @classmethod
+    def build(cls, config: EnvConfig | dict | None = None, **overrides: Any) -> EnvConfig:
+        """Defaults < ``config`` < ``overrides``, with user-facing errors."""
+        data = config.model_dump() if isinstance(config, EnvConfig) else dict(config or {})
+        data.update(overrides)
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise IcarusUserError(format_validation_error(exc, "env config")) from None
+
+
+class DroneRacingEnv(VectorEnv):
+    """Abstract batched racing env; subclasses implement the three physics hooks."""
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "render_modes": [],
+    }
+    #: Registry name, set by each backend.
+    backend_name: ClassVar[str] = "abstract"
+
+    def __init__(
+        self,
+        track: str | Track = "straight-3",
+        num_envs: int = 1,
+        seed: int | None = None,
+        config: EnvConfig | dict | None = None,
+        **overrides: Any,
+    ):
+        if not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise IcarusUserError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.config = EnvConfig.build(config, **overrides)
+        self.track = get_track(track)
+        self.drone: DroneParams = get_preset(self.config.drone)
+        self.num_envs = int(num_envs)
+        self.control_dt = 1.0 / self.config.control_hz
+        self.physics_dt = 1.0 / self.config.physics_hz
+        self.substeps = self.config.physics_hz // self.config.control_hz
+        self.max_steps = int(round(self.config.episode_time * self.config.control_hz))
+
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        self.shaper = RewardShaper(self.config.reward, self.num_envs)
+        self._set_track_arrays()
+        n = self.num_envs
+        self._rng = np.random.default_rng(seed)
+        self._seed = seed
+        self._obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self._state = DroneState.zeros(n)
+        self._accel = np.zeros((n, 3))
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._course_index = np.zeros(n, dtype=np.int64)  # gate passages so far
+        self._start_index = np.zeros(n, dtype=np.int64)
+        self._potential = np.zeros(n)
+        self._gate_speed_sum = np.zeros(n)
+        self._needs_reset = True
+        self.physics_init()
+
+    # --- the backend contract ---------------------------------------------------------
+
+    @abstractmethod
+    def physics_init(self) -> None:
+        """Build the engine model for ``self.num_envs`` drones of ``self.drone``.
+
+        Called once at the end of ``__init__``; ``self.physics_dt`` and
+        ``self.substeps`` give the timing.
+        """
+
+    @abstractmethod
+    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+        """Set drones ``env_ids`` (int array) to ``state`` (rows in the same order).
+
+        Other drones must be left exactly as they are.
+        """
+
+    @abstractmethod
+    def physics_step(self, command: np.ndarray) -> None:
+        """Advance all drones by one control period (``self.substeps`` physics steps).
+
+        ``command`` is (N, 4): mass-normalized collective thrust (m/s^2, along
+        body +z) and body rates (rad/s, FLU). Engine backends run
+        ``icarus.control.RateController`` at every substep.
+        """
+
+    @abstractmethod
+    def physics_state(self) -> DroneState:
+        """The current state of all drones (float64; quaternion scalar-first)."""
+
+    def physics_close(self) -> None:
+        """Release engine resources (optional)."""
+
+    # --- gymnasium API ----------------------------------------------------------------
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all envs, or those in ``options["reset_mask"]`` (bool (N,))."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            self._seed = seed
+        mask = None if options is None else options.get("reset_mask")
+        ids = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        self._reset_envs(ids)
+        self._needs_reset = False
+        self._state = self.physics_state()
+        self._accel[ids] = 0.0
+        return self._observe().copy(), {}
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.num_envs, 4):
+            raise IcarusUserError(
+                f"actions have shape {actions.shape}, expected ({self.num_envs}, 4): one "
+                "[thrust, roll rate, pitch rate, yaw rate] row per env"
+            )
+        check_actions_finite(actions)
+        prev = self._state
+        self.physics_step(action_to_command(actions, self.drone))
+        state = self.physics_state()
+        finite = state.is_finite()
+        if not finite.all():  # keep NaN out of observations and rewards
+            bad = ~finite
+            for new, old in zip(
+                (state.position, state.quaternion, state.velocity, state.angular_velocity),
+                (prev.position, prev.quaternion, prev.velocity, prev.angular_velocity),
+                strict=True,
+            ):
+                new[bad] = old[bad]
+        self._accel = (state.velocity - prev.velocity) / self.control_dt
+        self._state = state
+        self._steps += 1
+
+        ta, rows = self.track_arrays, np.arange(self.num_envs)
+        target = self._course_index % ta.num_gates
+        if ta.hover:
+            passed = np.zeros(self.num_envs, dtype=bool)
+            frame_hit = passed
+        else:
+            passed, frame_hit = gate_events(prev.position, state.position, ta, target)
+        cause = crash_cause(
+            state.position, finite, frame_hit, ta, self.drone.collision_radius
+        )
+        crashed = cause != CRASH_NONE
+        passed &= ~crashed
+        potential_after = progress_potential(
+            state.position, ta.centers[target], ta.normals[target], self.config.reward.progress_mode
+        )
+        speed = np.linalg.norm(state.velocity, axis=1)
+        self._gate_speed_sum += speed * passed
+        self._course_index += passed
+        completed = (self._course_index >= ta.course_length) & ~ta.hover
+        truncated = (self._steps >= self.max_steps) & ~crashed & ~completed
+        terminated = crashed | completed
+        done = terminated | truncated
+        rpy = quat_to_euler(state.quaternion)
+        reward, components = self.shaper.compute(
+            potential_before=self._potential,
+            potential_after=potential_after,
+            passed=passed,
+            crashed=crashed,
+            completed=completed,
+            velocity=state.velocity,
+            gate_normal=ta.normals[target],
+            rpy=rpy,
+            angular_velocity=state.angular_velocity,
+            dt=self.control_dt,
+            done=done,
+        )
+        new_target = self._course_index % ta.num_gates
+        self._potential = np.where(
+            passed,
+            progress_potential(
+                state.position, ta.centers[new_target], ta.normals[new_target],
+                self.config.reward.progress_mode,
+            ),
+            potential_after,
+        )
+
+        elapsed = self._steps * self.control_dt
+        gates_passed = self._course_index - self._start_index
+        if ta.hover:
+            distance = np.linalg.norm(state.position - ta.centers[0], axis=1)
+            success = truncated & (distance < self.config.hover_tolerance)
+        else:
+            success = completed
+        info: dict[str, Any] = {
+            "reward_components": components,
+            "gates_passed": gates_passed.copy(),
+            "passed_gate": passed,
+            "target_gate": new_target,
+            "crash_cause": np.array(CRASH_CAUSES, dtype=object)[cause],
+            "crashed": crashed,
+            "success": success,
+            "lap_time": np.where(completed, elapsed, np.nan),
+            "episode_time": elapsed,
+            "start_gate": self._start_index.copy(),
+            "speed_at_gates_sum": self._gate_speed_sum.copy(),
+            "episode_done": done,
+        }
+        obs = self._observe()
+        if done.any():
+            info["final_obs"] = obs.copy()
+            info["_final_obs"] = done.copy()
+            ids = np.flatnonzero(done)
+            self._reset_envs(ids)
+            self._state = self.physics_state()
+            self._accel[ids] = 0.0
+            obs = self._observe()
+        del rows
+        return obs.copy(), reward.astype(np.float32), terminated, truncated, info
+
+    def close(self, **kwargs: Any) -> None:
+        self.physics_close()
+        super().close(**kwargs)
+
+    # --- race logic composition --------------------------------------------------------
+
+    def set_track(self, track: str | Track) -> None:
+        """Fly ``track`` from now on; every env restarts (call ``reset`` after)."""
+        self.track = get_track(track)
+        self._set_track_arrays()
+        self._needs_reset = True
+
+    def _set_track_arrays(self) -> None:
+        self.track_arrays = self.track.arrays()
+
+    def _start_states(self, ids: np.ndarray) -> tuple[DroneState, np.ndarray]:
+        """Start states for envs ``ids`` and the course index each starts at."""
+        n, ta, cfg = ids.size, self.track_arrays, self.config
+        position = np.tile(np.asarray(self.track.start_position, dtype=np.float64), (n, 1))
+        yaw = np.full(n, self.track.start_yaw, dtype=np.float64)
+        course_index = np.zeros(n, dtype=np.int64)
+        if cfg.random_start_gate and not ta.hover and ta.course_length > 1:
+            # k = -1 is the track's start pose; k >= 0 starts just past gate k.
+            k = self._rng.integers(-1, ta.course_length - 1, size=n)
+            at_gate = k >= 0
+            gate = k[at_gate] % ta.num_gates
+            position[at_gate] = ta.centers[gate] + 0.5 * ta.normals[gate]
+            yaw[at_gate] = np.arctan2(ta.normals[gate, 1], ta.normals[gate, 0])
+            course_index[at_gate] = k[at_gate] + 1
+        noise = cfg.start_position_noise
+        position += self._rng.uniform(-noise, noise, size=(n, 3))
+        yaw += self._rng.uniform(-cfg.start_yaw_noise, cfg.start_yaw_noise, size=n)
+        rpy = np.zeros((n, 3))
+        rpy[:, 2] = yaw
+        state = DroneState(position, euler_to_quat(rpy), np.zeros((n, 3)), np.zeros((n, 3)))
+        return state, course_index
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        if ids.size == 0:
+            return
+        start, course_index = self._start_states(ids)
+        self.physics_reset(ids, start)
+        ta = self.track_arrays
+        target = course_index % ta.num_gates
+        self._steps[ids] = 0
+        self._course_index[ids] = course_index
+        self._start_index[ids] = course_index
+        self._gate_speed_sum[ids] = 0.0
+        self._potential[ids] = progress_potential(
+            start.position, ta.centers[target], ta.normals[target],
+            self.config.reward.progress_mode,
+        )
+
+    def _observe(self) -> np.ndarray:
+        """Fill the observation buffer from the current state."""
+        s, ta, cfg = self._state, self.track_arrays, self.config
+        rotmat = quat_to_rotmat(s.quaternion)
+        specific_force = world_to_body(rotmat, self._accel + np.array([0.0, 0.0, GRAVITY]))
+        gyro = s.angular_velocity
+        if cfg.imu_accel_noise > 0:
+            specific_force = specific_force + self._rng.normal(
+                0.0, cfg.imu_accel_noise, specific_force.shape
+            )
+        if cfg.imu_gyro_noise > 0:
+            gyro = gyro + self._rng.normal(0.0, cfg.imu_gyro_noise, gyro.shape)
+        ahead = lookahead_gates(self._course_index, ta, LOOKAHEAD_GATES)
+        return build_observation(
+            self._obs,
+            position=s.position,
+            velocity=s.velocity,
+            rotmat=rotmat,
+            rpy=quat_to_euler(s.quaternion),
+            angular_velocity=s.angular_velocity,
+            specific_force_body=specific_force,
+            gyro_body=gyro,
+            lookahead_centers=ta.centers[ahead],
+            course_progress=np.minimum(self._course_index / ta.course_length, 1.0),
+            time_fraction=np.minimum(self._steps / self.max_steps, 1.0),
+            target_gate_fraction=(self._course_index % ta.num_gates) / ta.num_gates,
+        )

@@ -1,0 +1,95 @@
+"""The 39-D observation and its layout table.
+
+``OBS_LAYOUT`` maps each named part of the observation to its slice; tests,
+docs and policies index by name, never by bare numbers. Values are in SI
+units and frames as listed, unscaled: a gate 3 m straight ahead of a level
+drone reads ``[3, 0, 0]``. Scaling for the network is done by the trainer's
+running observation normalization (``VecNormalize``), so a policy file
+carries its own statistics and the raw observation stays readable.
+
+Lookahead: slots 0..2 hold the target gate and the two after it. Past the
+last gate of the course the slots repeat the last gate; on lapped tracks
+they wrap to the first gate of the next lap. Gates are static, so each
+slot's relative velocity is the drone's velocity negated, in the body frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .state import world_to_body
+
+LOOKAHEAD_GATES = 3
+
+OBS_LAYOUT: dict[str, slice] = {
+    "position": slice(0, 3),  # world, m
+    "velocity": slice(3, 6),  # world, m/s
+    "rpy": slice(6, 9),  # roll, pitch, yaw, rad
+    "angular_velocity": slice(9, 12),  # body, rad/s
+    "imu_specific_force": slice(12, 15),  # body, m/s^2; +9.81 on z at hover
+    "imu_gyro": slice(15, 18),  # body, rad/s
+    "gate0_rel_position": slice(18, 21),  # body, m
+    "gate0_rel_velocity": slice(21, 24),  # body, m/s
+    "gate1_rel_position": slice(24, 27),
+    "gate1_rel_velocity": slice(27, 30),
+    "gate2_rel_position": slice(30, 33),
+    "gate2_rel_velocity": slice(33, 36),
+    "course_progress": slice(36, 37),  # gates passed / course length, [0, 1]
+    "time_fraction": slice(37, 38),  # elapsed / episode time limit, [0, 1]
+    "target_gate_fraction": slice(38, 39),  # target gate index / number of gates, [0, 1)
+}
+OBS_DIM = 39
+
+# What each slot means, for docs and `icarus` listings.
+OBS_DESCRIPTION: dict[str, str] = {
+    "position": "position, world frame (m)",
+    "velocity": "linear velocity, world frame (m/s)",
+    "rpy": "roll, pitch, yaw, intrinsic Z-Y-X (rad)",
+    "angular_velocity": "angular velocity, body frame (rad/s)",
+    "imu_specific_force": "accelerometer: specific force, body frame (m/s^2)",
+    "imu_gyro": "gyroscope, body frame (rad/s)",
+    **{
+        f"gate{k}_rel_{kind}": f"gate {k} ahead: {kind} relative to the drone, body frame"
+        for k in range(LOOKAHEAD_GATES)
+        for kind in ("position", "velocity")
+    },
+    "course_progress": "gate passages so far / course length",
+    "time_fraction": "elapsed time / episode time limit",
+    "target_gate_fraction": "index of the target gate / number of gates",
+}
+
+
+def build_observation(
+    out: np.ndarray,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    rotmat: np.ndarray,
+    rpy: np.ndarray,
+    angular_velocity: np.ndarray,
+    specific_force_body: np.ndarray,
+    gyro_body: np.ndarray,
+    lookahead_centers: np.ndarray,
+    course_progress: np.ndarray,
+    time_fraction: np.ndarray,
+    target_gate_fraction: np.ndarray,
+) -> np.ndarray:
+    """Fill ``out`` (N, 39) float32 in place and return it.
+
+    ``lookahead_centers`` is (N, 3, 3): the centres of the next three gates.
+    """
+    L = OBS_LAYOUT
+    out[:, L["position"]] = position
+    out[:, L["velocity"]] = velocity
+    out[:, L["rpy"]] = rpy
+    out[:, L["angular_velocity"]] = angular_velocity
+    out[:, L["imu_specific_force"]] = specific_force_body
+    out[:, L["imu_gyro"]] = gyro_body
+    rel_pos = world_to_body(rotmat, lookahead_centers - position[:, None, :])  # (N, 3, 3)
+    rel_vel = world_to_body(rotmat, -velocity)
+    for k in range(LOOKAHEAD_GATES):
+        out[:, L[f"gate{k}_rel_position"]] = rel_pos[:, k]
+        out[:, L[f"gate{k}_rel_velocity"]] = rel_vel
+    out[:, 36] = course_progress
+    out[:, 37] = time_fraction
+    out[:, 38] = target_gate_fraction
+    return out

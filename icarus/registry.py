@@ -1,0 +1,78 @@
+"""Registries of backends, tracks and policies, with "did you mean" answers.
+
+Backends are found through the entry-point group ``icarus.backends``
+(``name = "package.module:Class"``). The built-in backends are declared the
+same way in this project's pyproject.toml, so a package installed beside
+ICARUS that declares the entry point shows up here without any change to
+this repository.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+from importlib import metadata
+from typing import TYPE_CHECKING
+
+from .errors import IcarusUserError
+
+if TYPE_CHECKING:
+    from .env import DroneRacingEnv
+
+BACKEND_GROUP = "icarus.backends"
+
+# Backends registered in-process (tests, notebooks) on top of the entry points.
+_extra_backends: dict[str, type] = {}
+
+
+def did_you_mean(name: str, choices: Iterable[str]) -> str:
+    """'; valid: a, b (did you mean 'a'?)' for an error message."""
+    choices = sorted(choices)
+    close = difflib.get_close_matches(name, choices, n=1, cutoff=0.5)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"; valid choices: {', '.join(choices)}{hint}"
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=BACKEND_GROUP)}
+
+
+def backend_names() -> list[str]:
+    return sorted(set(_entry_points()) | set(_extra_backends))
+
+
+def backend_sources() -> dict[str, str]:
+    """name -> 'module:Class' (or 'in-process') for listings."""
+    out = {name: ep.value for name, ep in _entry_points().items()}
+    out.update({name: f"{cls.__module__}:{cls.__qualname__} (in-process)"
+                for name, cls in _extra_backends.items()})
+    return dict(sorted(out.items()))
+
+
+def register_backend(name: str, cls: type) -> None:
+    """Register a backend class in this process (entry points are the durable way)."""
+    _extra_backends[name] = cls
+
+
+def get_backend(name: str) -> type[DroneRacingEnv]:
+    """The backend class registered as ``name``."""
+    from .env import DroneRacingEnv
+
+    if name in _extra_backends:
+        cls = _extra_backends[name]
+    else:
+        eps = _entry_points()
+        if name not in eps:
+            raise IcarusUserError(f"unknown backend {name!r}{did_you_mean(name, eps)}")
+        try:
+            cls = eps[name].load()
+        except ImportError as exc:
+            raise IcarusUserError(
+                f"backend {name!r} is registered as {eps[name].value!r} but could not be "
+                f"imported ({exc}); install its package or fix the entry point"
+            ) from exc
+    if not (isinstance(cls, type) and issubclass(cls, DroneRacingEnv)):
+        raise IcarusUserError(
+            f"backend {name!r} resolves to {cls!r}, which is not a DroneRacingEnv subclass"
+        )
+    return cls

@@ -1,0 +1,1 @@
+"""Pilots: the scripted baseline, and (later) PPO builders and exporters."""
