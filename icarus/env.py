@@ -51,7 +51,7 @@ class EnvConfig(BaseModel):
     physics_hz: int = Field(500, ge=50, le=20_000, description="Physics rate, Hz.")
     control_hz: int = Field(50, ge=1, le=1000, description="Policy rate, Hz.")
     episode_time: float = Field(
-        10.0, gt=0, le=3600, allow_inf_nan=False, description="Time limit (truncation), s."
+        20.0, gt=0, le=3600, allow_inf_nan=False, description="Time limit (truncation), s."
     )
     random_start_gate: bool = Field(
         False,
@@ -238,7 +238,7 @@ class DroneRacingEnv(VectorEnv):
         speed = np.linalg.norm(state.velocity, axis=1)
         self._gate_speed_sum += speed * passed
         self._course_index += passed
-        completed = (self._course_index >= ta.course_length) & ~ta.hover
+        completed = (self._course_index >= ta.course_length) & (not ta.hover)
         truncated = (self._steps >= self.max_steps) & ~crashed & ~completed
         terminated = crashed | completed
         done = terminated | truncated

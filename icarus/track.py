@@ -187,6 +187,22 @@ GATE_SPACING = 5.0  # m between successive gates on generated tracks
 RACE_ALTITUDE = 1.5  # m
 
 
+def racing_line_yaws(start: tuple[float, float], points: list[tuple[float, float]]) -> list[float]:
+    """Yaw of each gate along the bisector of its incoming and outgoing legs (xy).
+
+    The last gate faces along its incoming leg. Gates set this way are crossed
+    square-on by a drone that flies the polyline start -> gate 0 -> gate 1 ...
+    """
+    xy = np.array([start, *points], dtype=np.float64)
+    legs = np.diff(xy, axis=0)
+    legs /= np.maximum(np.linalg.norm(legs, axis=1, keepdims=True), 1e-9)
+    yaws = []
+    for i in range(len(points)):
+        direction = legs[i] + (legs[i + 1] if i + 1 < len(legs) else 0.0)
+        yaws.append(float(math.atan2(direction[1], direction[0])))
+    return yaws
+
+
 def straight(n: int) -> Track:
     """``n`` gates in a line along +x, 5 m apart."""
     gates = [Gate(position=(GATE_SPACING * (i + 1), 0.0, RACE_ALTITUDE)) for i in range(n)]
@@ -201,9 +217,11 @@ def straight(n: int) -> Track:
 
 
 def slalom(n: int) -> Track:
-    """``n`` gates along +x, alternating 1.5 m left and right."""
+    """``n`` gates along +x, alternating 1.5 m left and right, angled to the line."""
+    xy = [(GATE_SPACING * (i + 1), 1.5 * (-1) ** i) for i in range(n)]
     gates = [
-        Gate(position=(GATE_SPACING * (i + 1), 1.5 * (-1) ** i, RACE_ALTITUDE)) for i in range(n)
+        Gate(position=(x, y, RACE_ALTITUDE), yaw=yaw)
+        for (x, y), yaw in zip(xy, racing_line_yaws((0.0, 0.0), xy), strict=True)
     ]
     return Track(
         name=f"slalom-{n}",
@@ -296,10 +314,11 @@ def random_track(n: int, seed: int = 0) -> Track:
             else:
                 ok = False
                 break
-            yaw = math.atan2(cand[1] - pos[1], cand[0] - pos[0])
-            gates.append(Gate(position=(float(cand[0]), float(cand[1]), float(z)), yaw=yaw))
+            gates.append(Gate(position=(float(cand[0]), float(cand[1]), float(z))))
             pos, heading = cand, h
         if ok:
+            yaws = racing_line_yaws((0.0, 0.0), [g.position[:2] for g in gates])
+            gates = [g.model_copy(update={"yaw": yaw}) for g, yaw in zip(gates, yaws, strict=True)]
             xy = np.array([g.position[:2] for g in gates] + [[0.0, 0.0]])
             lo, hi = xy.min(axis=0) - 5.0, xy.max(axis=0) + 5.0
             return Track(
