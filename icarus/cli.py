@@ -1,0 +1,254 @@
+"""The ``icarus`` command line.
+
+User mistakes (unknown names, bad files, invalid values) exit with status 2
+and one line on stderr naming the value and the fix; ``--debug`` shows the
+traceback instead.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from pydantic import ValidationError
+from rich.console import Console
+from rich.table import Table
+
+from .errors import IcarusUserError
+
+app = typer.Typer(
+    name="icarus",
+    help="Drone-racing RL: train, evaluate and inspect pilots on swappable physics backends.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+tracks_app = typer.Typer(help="List built-in tracks, or show one.", invoke_without_command=True)
+app.add_typer(tracks_app, name="tracks")
+
+console = Console()
+err_console = Console(stderr=True)
+_state = {"debug": False}
+
+
+@app.callback()
+def _root(
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")] = False,
+) -> None:
+    _state["debug"] = debug
+
+
+# --- shared option handling ------------------------------------------------------------
+
+
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """A TOML file as a dict, with one-line errors for missing, empty or broken files."""
+    if not path.is_file():
+        raise IcarusUserError(f"{what} file {path} does not exist (or is not a file)")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise IcarusUserError(f"{path}: not valid TOML: {exc}") from None
+    if not data:
+        raise IcarusUserError(f"{path}: the file is empty")
+    return data
+
+
+def env_config_from(config_file: Path | None, **flags: Any):
+    """EnvConfig from defaults < the file's [env] table < flags that were given."""
+    from .env import EnvConfig
+    from .track import format_validation_error
+
+    data: dict[str, Any] = {}
+    if config_file is not None:
+        file_data = read_toml(config_file, "config")
+        unknown = set(file_data) - {"env", "train", "curriculum"}
+        if unknown:
+            raise IcarusUserError(
+                f"{config_file}: unknown table(s) {sorted(unknown)}; valid: env, train, curriculum"
+            )
+        data = dict(file_data.get("env", {}))
+    data.update({k: v for k, v in flags.items() if v is not None})
+    try:
+        return EnvConfig.model_validate(data)
+    except ValidationError as exc:
+        source = f"{config_file} [env]" if config_file else "options"
+        raise IcarusUserError(format_validation_error(exc, source)) from None
+
+
+# --- commands ---------------------------------------------------------------------------
+
+
+@app.command()
+def backends(
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """List the registered physics backends."""
+    from .registry import backend_sources
+
+    sources = backend_sources()
+    if as_json:
+        typer.echo(json.dumps(sources, indent=2))
+        return
+    table = Table("backend", "implementation")
+    for name, source in sources.items():
+        table.add_row(name, source)
+    console.print(table)
+
+
+@tracks_app.callback()
+def tracks(
+    ctx: typer.Context,
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """List built-in tracks (N is the gate count, e.g. circle-8)."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from .track import builtin_track_help
+
+    entries = builtin_track_help()
+    if as_json:
+        typer.echo(json.dumps(entries, indent=2))
+        return
+    table = Table("track", "description")
+    for name, text in entries.items():
+        table.add_row(name, text)
+    console.print(table)
+    console.print("Any other NAME is read as a TOML file; see docs/tracks.md.")
+
+
+@tracks_app.command("show")
+def tracks_show(
+    name: Annotated[str, typer.Argument(help="Built-in track name or TOML file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    as_toml: Annotated[bool, typer.Option("--toml", help="Print as a TOML track file.")] = False,
+) -> None:
+    """Print the gates of a track."""
+    from .track import get_track
+
+    track = get_track(name)
+    if as_json:
+        typer.echo(track.model_dump_json(indent=2))
+        return
+    if as_toml:
+        typer.echo(track.to_toml(), nl=False)
+        return
+    console.print(f"[bold]{track.name}[/bold]: {track.description}")
+    console.print(
+        f"task {track.task}, {track.num_gates} gates x {track.laps} lap(s), start "
+        f"{tuple(round(v, 2) for v in track.start_position)} yaw {track.start_yaw:.2f} rad, "
+        f"arena {track.arena_min} .. {track.arena_max}"
+    )
+    table = Table("#", "x", "y", "z", "yaw (deg)", "opening (m)", "frame (m)")
+    for i, g in enumerate(track.gates):
+        table.add_row(str(i), *(f"{v:.2f}" for v in g.position), f"{g.yaw * 57.2958:.1f}",
+                      f"{g.size:.2f}", f"{g.frame_width:.2f}")
+    console.print(table)
+
+
+@app.command("eval")
+def eval_cmd(
+    policy: Annotated[str, typer.Option(help="'scripted', or a trained policy.")] = "scripted",
+    backend: Annotated[str, typer.Option(help="Physics backend (see `icarus backends`).")] = (
+        "mujoco"
+    ),
+    track: Annotated[str, typer.Option(help="Track name or TOML file.")] = "straight-3",
+    episodes: Annotated[int, typer.Option(min=1, max=100_000, help="Episodes to fly.")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed of the start-pose noise.")] = 0,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML file; its [env] table is used.")] = None,
+    drone: Annotated[str | None, typer.Option(help="Drone preset: racer, crazyflie.")] = None,
+    episode_time: Annotated[float | None, typer.Option(help="Time limit per episode, s.")] = None,
+    random_start_gate: Annotated[
+        bool | None, typer.Option(help="Start each episode at a random gate.")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No table, only errors.")] = False,
+) -> None:
+    """Fly a policy for some episodes and report gates, success, crashes and lap times."""
+    from . import make_env
+    from .evaluation import evaluate, summarize, write_report
+    from .policies.loader import check_policy_spec, load_policy
+    from .registry import get_backend
+    from .track import get_track
+
+    get_backend(backend)  # fail fast on names, before building anything
+    track_obj = get_track(track)
+    check_policy_spec(policy)
+    env_config = env_config_from(
+        config, drone=drone, episode_time=episode_time, random_start_gate=random_start_gate
+    )
+    results = evaluate(
+        lambda n: make_env(backend, track_obj, num_envs=n, seed=seed, config=env_config),
+        lambda env: load_policy(policy, env),
+        episodes=episodes,
+        seed=seed,
+    )
+    report = summarize(
+        results,
+        {"policy": policy, "backend": backend, "track": track_obj.name, "seed": seed,
+         "drone": env_config.drone, "episode_time": env_config.episode_time},
+    )
+    if json_out is not None:
+        write_report(report, json_out)
+    if not quiet:
+        print_report(report)
+        if json_out is not None:
+            console.print(f"report written to {json_out}")
+
+
+def _fmt(value: Any, unit: str = "") -> str:
+    if value is None:
+        return "-"
+    return f"{value:.2f}{unit}" if isinstance(value, float) else f"{value}{unit}"
+
+
+def print_report(report: dict[str, Any]) -> None:
+    m = report["metrics"]
+    table = Table(title=f"{report['policy']} on {report['track']} ({report['backend']}), "
+                        f"{report['episodes']} episodes, seed {report['seed']}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_row("success rate", _fmt(m["success_rate_pct"], " %"))
+    table.add_row("gates completed", _fmt(m["gates_completed_pct"], " %"))
+    table.add_row("crash rate", _fmt(m["crash_rate_pct"], " %"))
+    table.add_row("avg lap time", _fmt(m["avg_lap_time"], " s"))
+    table.add_row("best lap time", _fmt(m["best_lap_time"], " s"))
+    table.add_row("avg speed at gates", _fmt(m["avg_speed_at_gates"], " m/s"))
+    table.add_row("avg episode reward", _fmt(m["avg_episode_reward"]))
+    for k, pct in enumerate(m["gate_reach_pct"]):
+        table.add_row(f"  reached gate {k + 1}", _fmt(pct, " %"))
+    if m["crash_causes"]:
+        table.add_row("crash causes", ", ".join(f"{k}: {v}" for k, v in m["crash_causes"].items()))
+    console.print(table)
+
+
+def main() -> None:
+    """Entry point: run the app, turning user errors into one line and exit status 2."""
+    debug = "--debug" in sys.argv[1:]
+    try:
+        app(standalone_mode=False)
+    except IcarusUserError as exc:
+        if debug:
+            raise
+        err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except typer.Abort:
+        err_console.print("aborted")
+        sys.exit(130)
+    except SystemExit:
+        raise
+    except Exception as exc:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

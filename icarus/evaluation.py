@@ -1,0 +1,164 @@
+"""Episode metrics and the evaluation report.
+
+``evaluate`` flies each episode on its own drone of one batched env (so a
+crash that ends early cannot bias the sample towards short episodes) and
+collects one ``EpisodeResult`` per episode. ``summarize`` turns them into
+the report users already know (``metrics.success_rate_pct`` ...).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .env import DroneRacingEnv
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+# Drones flown at once; more episodes run in several rounds.
+MAX_BATCH = 256
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode did."""
+
+    gates_passed: int
+    gates_to_pass: int
+    success: bool
+    crash_cause: str  # "none" when it did not crash
+    lap_time: float | None  # s, when the course was completed
+    episode_time: float  # s
+    speed_at_gates: list[float]  # m/s at each passage
+    reward: float
+    start_gate: int
+    path: list[list[float]] = field(default_factory=list)  # positions, when recorded
+
+
+def evaluate(
+    env_factory: Callable[[int], DroneRacingEnv],
+    policy_factory: Callable[[DroneRacingEnv], Any],
+    episodes: int,
+    seed: int = 0,
+    record_paths: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> list[EpisodeResult]:
+    """Run ``episodes`` episodes; ``env_factory(n)`` makes an env of ``n`` drones."""
+    results: list[EpisodeResult] = []
+    round_index = 0
+    while len(results) < episodes:
+        n = min(MAX_BATCH, episodes - len(results))
+        env = env_factory(n)
+        try:
+            policy = policy_factory(env)
+            results += _run_round(env, policy, seed + 7919 * round_index, record_paths, progress)
+        finally:
+            env.close()
+        round_index += 1
+    return results
+
+
+def _run_round(
+    env: DroneRacingEnv,
+    policy: Any,
+    seed: int,
+    record_paths: bool,
+    progress: Callable[[int], None] | None,
+) -> list[EpisodeResult]:
+    n = env.num_envs
+    obs, _ = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset(np.arange(n))
+    active = np.ones(n, dtype=bool)
+    reward_sum = np.zeros(n)
+    speeds: list[list[float]] = [[] for _ in range(n)]
+    paths: list[list[list[float]]] = [[] for _ in range(n)]
+    out: list[EpisodeResult | None] = [None] * n
+    course_length = env.track_arrays.course_length
+    if record_paths:
+        for i in range(n):
+            paths[i].append(obs[i, 0:3].astype(float).tolist())
+    while active.any():
+        actions = policy(obs)
+        obs, reward, terminated, truncated, info = env.step(actions)
+        reward_sum += np.where(active, reward, 0.0)
+        done = (terminated | truncated) & active
+        passed = info["passed_gate"] & active
+        last_obs = np.where(done[:, None], info.get("final_obs", obs), obs)
+        speed = np.linalg.norm(last_obs[:, 3:6], axis=1)
+        for i in np.flatnonzero(passed):
+            speeds[i].append(float(speed[i]))
+        if record_paths:
+            for i in np.flatnonzero(active):
+                paths[i].append(last_obs[i, 0:3].astype(float).tolist())
+        for i in np.flatnonzero(done):
+            lap = float(info["lap_time"][i])
+            out[i] = EpisodeResult(
+                gates_passed=int(info["gates_passed"][i]),
+                gates_to_pass=int(course_length - info["start_gate"][i]),
+                success=bool(info["success"][i]),
+                crash_cause=str(info["crash_cause"][i]),
+                lap_time=None if math.isnan(lap) else lap,
+                episode_time=float(info["episode_time"][i]),
+                speed_at_gates=speeds[i],
+                reward=float(reward_sum[i]),
+                start_gate=int(info["start_gate"][i]),
+                path=paths[i],
+            )
+            if progress is not None:
+                progress(1)
+        active &= ~done
+    return [r for r in out if r is not None]
+
+
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def summarize(results: list[EpisodeResult], meta: dict[str, Any]) -> dict[str, Any]:
+    """The evaluation report: episodes, metrics, per-gate reach, and the run's settings."""
+    n = len(results)
+    laps = [r.lap_time for r in results if r.lap_time is not None]
+    speeds = [s for r in results for s in r.speed_at_gates]
+    to_pass = max((r.gates_to_pass for r in results), default=0)
+    reach = [
+        100.0 * sum(r.gates_passed > k for r in results) / n if n else 0.0
+        for k in range(to_pass)
+    ]
+    completed = [min(1.0, r.gates_passed / r.gates_to_pass) for r in results if r.gates_to_pass]
+    crashes = Counter(r.crash_cause for r in results if r.crash_cause != "none")
+    return {
+        "episodes": n,
+        "metrics": {
+            "gates_completed_pct": 100.0 * float(np.mean(completed)) if completed else 0.0,
+            "success_rate_pct": 100.0 * sum(r.success for r in results) / n if n else 0.0,
+            "crash_rate_pct": 100.0 * sum(crashes.values()) / n if n else 0.0,
+            "avg_lap_time": _mean(laps),
+            "best_lap_time": min(laps) if laps else None,
+            "avg_speed_at_gates": _mean(speeds),
+            "avg_gates_passed": _mean([r.gates_passed for r in results]),
+            "avg_episode_reward": _mean([r.reward for r in results]),
+            "gate_reach_pct": reach,
+            "crash_causes": dict(crashes),
+        },
+        **meta,
+    }
+
+
+def write_report(report: dict[str, Any], path: Path, results: list[EpisodeResult] | None = None,
+                 include_episodes: bool = False) -> None:
+    """Write the report as JSON (atomically: a temporary file, then a rename)."""
+    data = dict(report)
+    if include_episodes and results is not None:
+        data["episode_results"] = [asdict(r) for r in results]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)
