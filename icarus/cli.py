@@ -200,6 +200,35 @@ def eval_cmd(
             console.print(f"report written to {json_out}")
 
 
+@app.command("check-backend")
+def check_backend(
+    name: Annotated[str, typer.Argument(help="A registered backend (see `icarus backends`).")],
+    only: Annotated[
+        list[str] | None, typer.Option("--check", help="Run only this check (repeatable).")
+    ] = None,
+) -> None:
+    """Run the conformance suite on a backend: one line per check, exit 1 on any failure."""
+    from .conformance import CHECKS, run_check
+    from .registry import did_you_mean, get_backend
+
+    get_backend(name)
+    names = list(only or CHECKS)
+    for check in names:
+        if check not in CHECKS:
+            raise IcarusUserError(f"unknown check {check!r}{did_you_mean(check, CHECKS)}")
+    failures = 0
+    for check in names:
+        result = run_check(name, check)
+        failures += not result.passed
+        mark = "[green]PASS[/green]" if result.passed else "[red]FAIL[/red]"
+        detail = f"  ({result.detail})" if result.detail else ""
+        console.print(f"{mark} {result.name:<14} {result.figure}{detail}", highlight=False,
+                      soft_wrap=True)
+    console.print(f"{len(names) - failures}/{len(names)} checks passed on backend {name!r}")
+    if failures:
+        raise typer.Exit(1)
+
+
 def _fmt(value: Any, unit: str = "") -> str:
     if value is None:
         return "-"

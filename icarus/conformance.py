@@ -1,0 +1,272 @@
+"""The backend conformance suite, shared by `icarus check-backend` and the tests.
+
+Each check builds the envs it needs from a backend name, measures one
+property of the contract and returns a ``CheckResult`` with the measured
+figure. ``tests/test_contract.py`` runs every check on every registered
+backend, so a new backend gets the whole suite by being registered.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .control import command_to_action
+from .env import DroneRacingEnv
+from .observation import OBS_DIM, OBS_LAYOUT
+from .state import GRAVITY
+from .track import Gate, Track
+
+
+@dataclass
+class CheckResult:
+    name: str
+    passed: bool
+    figure: str  # what was measured, with units
+    detail: str = ""
+
+
+def _make(backend: str, track: str | Track = "straight-3", num_envs: int = 1, seed: int = 0,
+          **overrides) -> DroneRacingEnv:
+    from . import make_env
+
+    quiet = {"start_position_noise": 0.0, "start_yaw_noise": 0.0}
+    quiet.update(overrides)
+    return make_env(backend, track, num_envs=num_envs, seed=seed, **quiet)
+
+
+def _hover_actions(env: DroneRacingEnv) -> np.ndarray:
+    actions = np.zeros((env.num_envs, 4), dtype=np.float32)
+    actions[:, 0] = env.drone.hover_action
+    return actions
+
+
+def check_spaces(backend: str) -> CheckResult:
+    """Spaces, dtypes and shapes of reset and step."""
+    env = _make(backend, num_envs=3)
+    problems = []
+    if env.single_observation_space.shape != (OBS_DIM,):
+        problems.append(f"single obs space {env.single_observation_space.shape}")
+    if env.single_action_space.shape != (4,) or env.single_action_space.dtype != np.float32:
+        problems.append("single action space is not float32 (4,)")
+    obs, info = env.reset(seed=0)
+    if obs.shape != (3, OBS_DIM) or obs.dtype != np.float32:
+        problems.append(f"reset obs {obs.shape} {obs.dtype}")
+    obs, rew, term, trunc, info = env.step(_hover_actions(env))
+    if obs.shape != (3, OBS_DIM) or obs.dtype != np.float32:
+        problems.append(f"step obs {obs.shape} {obs.dtype}")
+    if rew.shape != (3,) or term.shape != (3,) or trunc.shape != (3,):
+        problems.append("reward/terminated/truncated are not (num_envs,)")
+    if term.dtype != bool or trunc.dtype != bool:
+        problems.append("terminated/truncated are not bool")
+    if not env.observation_space.contains(obs):
+        problems.append("observation not in observation_space")
+    state = env.physics_state()
+    norms = np.linalg.norm(state.quaternion, axis=1)
+    if not np.allclose(norms, 1.0, atol=1e-6):
+        problems.append(f"quaternion norms {norms}")
+    env.close()
+    return CheckResult("spaces", not problems, f"obs {obs.shape} {obs.dtype}", "; ".join(problems))
+
+
+def check_masked_reset(backend: str) -> CheckResult:
+    """Resetting some envs leaves the others exactly where they were."""
+    env = _make(backend, num_envs=4, start_position_noise=0.2)
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        actions = _hover_actions(env)
+        actions[:, 1:] = rng.uniform(-0.3, 0.3, (4, 3))
+        env.step(actions)
+    before = env.physics_state()
+    mask = np.array([True, False, True, False])
+    env.reset(options={"reset_mask": mask})
+    after = env.physics_state()
+    untouched = ~mask
+    drift = max(
+        float(np.abs(getattr(after, f)[untouched] - getattr(before, f)[untouched]).max())
+        for f in ("position", "quaternion", "velocity", "angular_velocity")
+    )
+    moved = float(np.abs(after.position[mask] - before.position[mask]).max())
+    env.close()
+    ok = drift == 0.0 and moved > 0.0
+    figure = f"untouched drift {drift:.1e}, reset moved {moved:.2f} m"
+    return CheckResult("masked_reset", ok, figure)
+
+
+def check_determinism(backend: str) -> CheckResult:
+    """Same seed, same actions: identical observations."""
+    runs = []
+    for _ in range(2):
+        env = _make(backend, num_envs=3, start_position_noise=0.2, start_yaw_noise=0.3)
+        obs, _ = env.reset(seed=123)
+        rng = np.random.default_rng(7)
+        trace = [obs]
+        for _ in range(50):
+            obs, *_ = env.step(rng.uniform(-1, 1, (3, 4)).astype(np.float32))
+            trace.append(obs)
+        runs.append(np.stack(trace))
+        env.close()
+    diff = float(np.abs(runs[0] - runs[1]).max())
+    other = _make(backend, num_envs=3, start_position_noise=0.2)
+    differs = not np.array_equal(other.reset(seed=124)[0], runs[0][0])
+    other.close()
+    return CheckResult("determinism", diff == 0.0 and differs,
+                       f"max obs difference {diff:.1e} over 50 steps",
+                       "" if differs else "a different seed gave the same start")
+
+
+def check_hover(backend: str) -> CheckResult:
+    """The hover command holds altitude within 5 cm over 2 s; IMU reads +g on body z."""
+    env = _make(backend)
+    obs, _ = env.reset(seed=0)
+    z0 = float(obs[0, 2])
+    worst = 0.0
+    for _ in range(int(2.0 * env.config.control_hz)):
+        obs, *_ = env.step(_hover_actions(env))
+        worst = max(worst, abs(float(obs[0, 2]) - z0))
+    imu_z = float(obs[0, OBS_LAYOUT["imu_specific_force"]][2])
+    env.close()
+    ok = worst < 0.05 and abs(imu_z - GRAVITY) < 0.05 * GRAVITY
+    return CheckResult("hover", ok, f"max altitude error {100 * worst:.2f} cm, IMU z {imu_z:.2f}")
+
+
+def check_free_fall(backend: str) -> CheckResult:
+    """Zero thrust: the drone falls at g (within 2 %) and the IMU reads about 0."""
+    env = _make(backend, track="straight-3")
+    obs, _ = env.reset(seed=0)
+    actions = np.zeros((1, 4), dtype=np.float32)
+    actions[:, 0] = -1.0  # zero collective thrust
+    t_fall = 0.4
+    z0, vz0 = float(obs[0, 2]), float(obs[0, 5])
+    steps = int(round(t_fall * env.config.control_hz))
+    for _ in range(steps):
+        obs, *_ = env.step(actions)
+    t = steps / env.config.control_hz
+    measured = -2.0 * (float(obs[0, 2]) - z0 - vz0 * t) / t**2
+    imu = float(np.linalg.norm(obs[0, OBS_LAYOUT["imu_specific_force"]]))
+    env.close()
+    err = abs(measured - GRAVITY) / GRAVITY
+    return CheckResult("free_fall", err < 0.02 and imu < 0.2,
+                       f"g measured {measured:.3f} m/s^2 ({100 * err:.2f} %), |IMU| {imu:.3f}")
+
+
+def check_rate_step(backend: str) -> CheckResult:
+    """A roll-rate step is tracked with the rate loop's time constant 1/Kp."""
+    env = _make(backend)
+    env.reset(seed=0)
+    drone = env.drone
+    rate = 0.3 * drone.max_body_rate[0]
+    command = np.array([[GRAVITY, rate, 0.0, 0.0]])
+    actions = command_to_action(command, drone).astype(np.float32)
+    tau = 1.0 / drone.rate_gain[0]
+    dt = env.control_dt
+    worst = 0.0
+    for k in range(1, 4):
+        obs, *_ = env.step(actions)
+        expected = rate * (1.0 - np.exp(-k * dt / tau))
+        worst = max(worst, abs(float(obs[0, OBS_LAYOUT["angular_velocity"]][0]) - expected))
+    env.close()
+    return CheckResult("rate_step", bool(worst < 0.1 * rate),
+                       f"max deviation from 1-exp(-t/{1000 * tau:.0f} ms) {worst:.3f} rad/s "
+                       f"(step {rate:.1f} rad/s)")
+
+
+def _fly(env: DroneRacingEnv, pilot: Callable[[np.ndarray], np.ndarray], max_steps: int):
+    obs, _ = env.reset(seed=0)
+    for _ in range(max_steps):
+        obs, _, term, trunc, info = env.step(pilot(obs))
+        if term[0] or trunc[0]:
+            return info
+    return info
+
+
+def check_gate_flags(backend: str) -> CheckResult:
+    """Scripted flights: through the gates = passes; into the frame = crash; beside = nothing."""
+    from .policies.scripted import ScriptedPilot
+
+    env = _make(backend, track="straight-3")
+    pilot = ScriptedPilot(env.drone)
+    info = _fly(env, pilot, 1500)
+    through = (int(info["gates_passed"][0]), bool(info["success"][0]))
+    env.close()
+
+    def offset_pilot(dy: float):
+        def fly(obs: np.ndarray) -> np.ndarray:
+            shifted = obs.copy()
+            for k in range(3):
+                shifted[:, OBS_LAYOUT[f"gate{k}_rel_position"].start + 1] += dy
+            return pilot(shifted)
+        return fly
+
+    one_gate = Track(name="one-gate", gates=[Gate(position=(4.0, 0.0, 1.5))],
+                     start_position=(0.0, 0.0, 1.5), arena_min=(-3, -5, 0),
+                     arena_max=(10, 5, 5))
+    env = _make(backend, track=one_gate, episode_time=3.0)
+    frame = _fly(env, offset_pilot(0.55), 300)  # aims at the middle of the frame band
+    env.close()
+    env = _make(backend, track=one_gate, episode_time=3.0)
+    beside = _fly(env, offset_pilot(1.5), 300)  # aims 1.5 m beside the centre
+    env.close()
+    ok = (
+        through == (3, True)
+        and frame["crash_cause"][0] == "gate_frame"
+        and beside["crash_cause"][0] != "gate_frame"
+        and int(beside["gates_passed"][0]) == 0
+    )
+    return CheckResult(
+        "gate_flags", ok,
+        f"through: {through[0]} gates passed; frame: {frame['crash_cause'][0]}; "
+        f"beside: {int(beside['gates_passed'][0])} passed, {beside['crash_cause'][0]}",
+    )
+
+
+def check_robustness(backend: str, env_steps: int = 10_000) -> CheckResult:
+    """Random and extreme actions: no exception, no non-finite observation or reward."""
+    num_envs = 16
+    env = _make(backend, num_envs=num_envs, random_start_gate=True, start_position_noise=0.3)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    bad = 0
+    episodes = 0
+    start = time.perf_counter()
+    steps = env_steps // num_envs
+    for i in range(steps):
+        kind = i % 3
+        if kind == 0:
+            actions = rng.uniform(-1, 1, (num_envs, 4))
+        elif kind == 1:
+            actions = rng.choice([-1.0, 1.0], (num_envs, 4))
+        else:
+            actions = rng.choice([-1e6, 0.0, 1e6], (num_envs, 4))
+        obs, rew, term, trunc, info = env.step(actions.astype(np.float32))
+        bad += int((~np.isfinite(obs)).any(axis=1).sum() + (~np.isfinite(rew)).sum())
+        episodes += int((term | trunc).sum())
+    elapsed = time.perf_counter() - start
+    env.close()
+    return CheckResult("robustness", bad == 0,
+                       f"{steps * num_envs} env-steps, {episodes} episodes, {bad} non-finite, "
+                       f"{steps * num_envs / elapsed:.0f} env-steps/s")
+
+
+CHECKS: dict[str, Callable[[str], CheckResult]] = {
+    "spaces": check_spaces,
+    "masked_reset": check_masked_reset,
+    "determinism": check_determinism,
+    "hover": check_hover,
+    "free_fall": check_free_fall,
+    "rate_step": check_rate_step,
+    "gate_flags": check_gate_flags,
+    "robustness": check_robustness,
+}
+
+
+def run_check(backend: str, name: str) -> CheckResult:
+    """Run one check; an exception is a failed check with the error as detail."""
+    try:
+        return CHECKS[name](backend)
+    except Exception as exc:  # a conformance failure, reported, not raised
+        return CheckResult(name, False, "raised", f"{type(exc).__name__}: {exc}")
