@@ -1,0 +1,93 @@
+"""The command line: listings, eval reports, and one-line errors with exit status 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from icarus.cli import app
+
+runner = CliRunner()
+
+
+def icarus_cli(*args: str) -> subprocess.CompletedProcess:
+    """Run the real entry point, as a user would."""
+    return subprocess.run([sys.executable, "-m", "icarus.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_backends_lists_mujoco():
+    result = runner.invoke(app, ["backends", "--json"])
+    assert result.exit_code == 0
+    assert json.loads(result.stdout)["mujoco"] == "icarus.backends.mujoco:MujocoRaceEnv"
+
+
+def test_tracks_list_and_show():
+    listing = runner.invoke(app, ["tracks", "--json"])
+    assert listing.exit_code == 0 and "circle-N" in json.loads(listing.stdout)
+    shown = runner.invoke(app, ["tracks", "show", "circle-8", "--json"])
+    assert shown.exit_code == 0
+    assert len(json.loads(shown.stdout)["gates"]) == 8
+    table = runner.invoke(app, ["tracks", "show", "split-s"])
+    assert table.exit_code == 0 and "1.42" in table.stdout
+
+
+def test_tracks_show_toml_round_trips(tmp_path):
+    result = runner.invoke(app, ["tracks", "show", "slalom-4", "--toml"])
+    path = tmp_path / "slalom.toml"
+    path.write_text(result.stdout)
+    again = runner.invoke(app, ["tracks", "show", str(path), "--json"])
+    assert again.exit_code == 0 and len(json.loads(again.stdout)["gates"]) == 4
+
+
+def test_eval_writes_the_report(tmp_path):
+    out = tmp_path / "out.json"
+    result = runner.invoke(app, ["eval", "--policy", "scripted", "--backend", "mujoco",
+                                 "--track", "straight-3", "--episodes", "4", "--seed", "0",
+                                 "--json", str(out)])
+    assert result.exit_code == 0, result.stdout
+    report = json.loads(out.read_text())
+    assert report["episodes"] == 4
+    m = report["metrics"]
+    for key in ("gates_completed_pct", "success_rate_pct", "crash_rate_pct", "avg_lap_time",
+                "avg_speed_at_gates", "gate_reach_pct"):
+        assert key in m
+    assert m["success_rate_pct"] == 100.0 and m["gate_reach_pct"] == [100.0] * 3
+    assert "success rate" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["eval", "--backend", "mujco"], "did you mean 'mujoco'"),
+        (["eval", "--track", "strait-3"], "did you mean 'straight-3'"),
+        (["eval", "--policy", "scriptd"], "did you mean 'scripted'"),
+        (["tracks", "show", "nowhere.toml"], "does not exist"),
+        (["eval", "--config", "missing.toml"], "does not exist"),
+        (["check-backend", "bullet"], "valid choices"),
+    ],
+)
+def test_user_errors_are_one_line_and_exit_2(args, expected):
+    proc = icarus_cli(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert expected in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_bad_config_file_names_file_and_key(tmp_path):
+    path = tmp_path / "cfg.toml"
+    path.write_text("[env]\nepisode_time = -3\nphysics_hzz = 10\n")
+    proc = icarus_cli("eval", "--config", str(path), "--episodes", "1")
+    assert proc.returncode == 2
+    assert str(path) in proc.stderr and "episode_time" in proc.stderr
+    assert "physics_hzz" in proc.stderr and "unknown key" in proc.stderr
+
+
+def test_check_backend_passes_on_mujoco():
+    result = runner.invoke(app, ["check-backend", "mujoco", "--check", "hover",
+                                 "--check", "free_fall"])
+    assert result.exit_code == 0, result.stdout
+    assert result.stdout.count("PASS") == 2

@@ -1,0 +1,159 @@
+"""Episodes and vector semantics of DroneRacingEnv (on the MuJoCo backend)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import icarus
+from icarus.backends.mujoco import MujocoRaceEnv
+from icarus.errors import IcarusUserError
+from icarus.policies.scripted import ScriptedPilot
+
+
+def hover_actions(env):
+    a = np.zeros((env.num_envs, 4), np.float32)
+    a[:, 0] = env.drone.hover_action
+    return a
+
+
+def test_autoreset_mode_is_declared_same_step():
+    env = icarus.make_env("mujoco", num_envs=2)
+    assert env.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+
+
+def test_time_limit_truncates_and_autoresets_in_the_same_step():
+    env = icarus.make_env("mujoco", "straight-3", num_envs=2, seed=0, episode_time=0.5,
+                          start_position_noise=0.0, start_yaw_noise=0.0)
+    first, _ = env.reset()
+    for step in range(25):
+        obs, _, term, trunc, info = env.step(hover_actions(env))
+        if step < 24:
+            assert not (term.any() or trunc.any())
+    assert trunc.all() and not term.any()
+    assert info["_final_obs"].all()
+    assert info["final_obs"][0, 37] == pytest.approx(1.0)  # time fraction of the old episode
+    np.testing.assert_allclose(obs, first, atol=1e-6)  # already the next episode's start
+    assert info["crash_cause"].tolist() == ["none", "none"]
+    assert np.isnan(info["lap_time"]).all()
+
+
+def first_episodes(env, policy, max_steps=1500):
+    """Per-env info values at the end of each env's first episode."""
+    obs, _ = env.reset()
+    final = {}
+    ended = np.zeros(env.num_envs, dtype=bool)
+    for _ in range(max_steps):
+        obs, _, term, trunc, info = env.step(policy(obs))
+        new = (term | trunc) & ~ended
+        for key in ("success", "gates_passed", "lap_time", "speed_at_gates_sum", "crash_cause"):
+            buffer = final.setdefault(key, np.empty(env.num_envs, dtype=info[key].dtype))
+            buffer[new] = info[key][new]
+        ended |= new
+        if ended.all():
+            return final
+    raise AssertionError("episodes did not end")
+
+
+def test_completion_reports_gates_and_lap_time():
+    env = icarus.make_env("mujoco", "straight-3", num_envs=3, seed=1)
+    info = first_episodes(env, ScriptedPilot(env.drone))
+    assert info["success"].all()
+    assert info["gates_passed"].tolist() == [3, 3, 3]
+    assert (info["lap_time"] > 2.0).all() and (info["lap_time"] < 6.0).all()
+    assert info["speed_at_gates_sum"].min() > 3 * 2.0  # passes at several m/s
+
+
+def test_falling_is_a_ground_crash():
+    env = icarus.make_env("mujoco", "straight-3", num_envs=1, seed=0)
+    env.reset()
+    a = hover_actions(env)
+    a[:, 0] = -1.0
+    for _ in range(100):
+        obs, reward, term, trunc, info = env.step(a)
+        if term[0]:
+            break
+    assert term[0] and info["crash_cause"][0] == "ground" and info["crashed"][0]
+    assert info["reward_components"]["crash"][0] < 0
+
+
+def test_random_start_gate_starts_just_past_a_gate():
+    env = icarus.make_env("mujoco", "straight-5", num_envs=64, seed=3, random_start_gate=True,
+                          start_position_noise=0.0, start_yaw_noise=0.0)
+    obs, _ = env.reset()
+    _, _, _, _, info = env.step(hover_actions(env))
+    start = info["start_gate"]
+    assert set(start.tolist()) == {0, 1, 2, 3, 4}  # course index 0 = the start pose
+    x = obs[:, 0]
+    at_gate = start > 0
+    np.testing.assert_allclose(x[at_gate], 5.0 * start[at_gate] + 0.5, atol=1e-5)
+    np.testing.assert_allclose(obs[at_gate, 36], start[at_gate] / 5)  # progress
+    rel = obs[at_gate, 18]  # next gate 4.5 m ahead
+    np.testing.assert_allclose(rel, 4.5, atol=1e-4)
+
+
+def test_non_finite_actions_are_an_error_naming_envs():
+    env = icarus.make_env("mujoco", num_envs=3)
+    env.reset()
+    a = hover_actions(env)
+    a[2, 1] = np.nan
+    with pytest.raises(IcarusUserError, match=r"env indices \[2\]"):
+        env.step(a)
+
+
+def test_wrong_action_shape_is_an_error():
+    env = icarus.make_env("mujoco", num_envs=3)
+    env.reset()
+    with pytest.raises(IcarusUserError, match=r"expected \(3, 4\)"):
+        env.step(np.zeros((2, 4)))
+
+
+def test_physics_rates_are_configurable_and_checked():
+    env = icarus.make_env("mujoco", physics_hz=240, control_hz=30)
+    assert env.substeps == 8 and env.control_dt == pytest.approx(1 / 30)
+    with pytest.raises(IcarusUserError, match="whole multiple"):
+        icarus.make_env("mujoco", physics_hz=500, control_hz=30)
+    with pytest.raises(IcarusUserError, match="episode_time"):
+        icarus.make_env("mujoco", episode_time=float("nan"))
+    with pytest.raises(IcarusUserError, match="unknown key"):
+        icarus.make_env("mujoco", episode_tme=3.0)
+
+
+class PoisonedEnv(MujocoRaceEnv):
+    """Reports a NaN state for env 1 after a few steps: a physics blow-up."""
+
+    steps_taken = 0
+
+    def physics_step(self, command):
+        super().physics_step(command)
+        self.steps_taken += 1
+        if self.steps_taken == 5:
+            self._qvel[1, 0] = np.nan  # the engine blows up for drone 1
+
+    def physics_reset(self, env_ids, state):
+        super().physics_reset(env_ids, state)
+
+
+def test_non_finite_state_ends_that_episode_cleanly():
+    env = PoisonedEnv(track="straight-3", num_envs=3, seed=0)
+    env.reset()
+    for _ in range(5):
+        obs, reward, term, trunc, info = env.step(hover_actions(env))
+    assert term.tolist() == [False, True, False]
+    assert info["crash_cause"][1] == "non_finite_state"
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+    assert np.isfinite(info["final_obs"]).all()
+
+
+def test_gymnasium_make_vec():
+    env = gym.make_vec("icarus/Race-v0", num_envs=2, backend="mujoco", track="circle-8", seed=0)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (2, 39)
+    obs, *_ = env.step(hover_actions(env))
+    assert obs.shape == (2, 39)
+
+
+def test_crazyflie_preset_flies_the_same_env():
+    env = icarus.make_env("mujoco", "straight-3", num_envs=2, seed=0, drone="crazyflie")
+    info = first_episodes(env, ScriptedPilot(env.drone))
+    assert info["success"].all(), info["crash_cause"]

@@ -1,0 +1,116 @@
+"""RewardShaper: named components, weights, potential-based progress, normalization."""
+
+import numpy as np
+import pytest
+
+import icarus
+from icarus.policies.scripted import ScriptedPilot
+from icarus.reward import COMPONENTS, RewardConfig, RewardShaper, RunningStd, progress_potential
+from icarus.track import Gate, Track
+
+ONE_GATE = Track(name="one", gates=[Gate(position=(4.0, 0.0, 1.5))], start_position=(0, 0, 1.5),
+                 arena_min=(-5, -5, 0), arena_max=(8, 5, 4))
+
+
+def random_inputs(rng, n=8):
+    return dict(
+        potential_before=rng.normal(size=n),
+        potential_after=rng.normal(size=n),
+        passed=rng.random(n) < 0.3,
+        crashed=rng.random(n) < 0.2,
+        completed=rng.random(n) < 0.1,
+        velocity=rng.normal(size=(n, 3)),
+        gate_normal=np.tile([1.0, 0, 0], (n, 1)),
+        rpy=rng.normal(size=(n, 3)),
+        angular_velocity=rng.normal(size=(n, 3)),
+        dt=0.02,
+        done=rng.random(n) < 0.2,
+    )
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_components_add_up_to_the_total(normalize):
+    rng = np.random.default_rng(0)
+    shaper = RewardShaper(RewardConfig(normalize=normalize, alive=0.3), 8)
+    for _ in range(20):
+        total, parts = shaper.compute(**random_inputs(rng))
+        assert set(parts) == set(COMPONENTS)
+        np.testing.assert_allclose(sum(parts.values()), total, rtol=1e-12, atol=1e-12)
+
+
+def test_weights_come_from_config():
+    rng = np.random.default_rng(1)
+    inputs = random_inputs(rng)
+    base = RewardShaper(RewardConfig(), 8).compute(**inputs)[1]
+    doubled = RewardShaper(RewardConfig(gate_pass=20.0, progress=0.0), 8).compute(**inputs)[1]
+    np.testing.assert_allclose(doubled["gate_pass"], 2 * base["gate_pass"])
+    assert not doubled["progress"].any()
+
+
+def test_negative_weight_is_rejected():
+    with pytest.raises(ValueError, match="greater than or equal to 0"):
+        RewardConfig(crash=-1.0)
+
+
+@pytest.mark.parametrize("mode", ["distance", "axis"])
+def test_progress_is_potential_based(mode):
+    center, normal = np.array([[4.0, 0, 1.5]]), np.array([[1.0, 0, 0]])
+    path = np.array([[0, 0, 1.5], [1, 0.5, 1.6], [2.5, -0.3, 1.4], [3.5, 0.1, 1.5]])
+    phi = [progress_potential(p[None], center, normal, mode)[0] for p in path]
+    steps = np.diff(phi)
+    assert steps.sum() == pytest.approx(phi[-1] - phi[0])  # telescopes: no reward for loops
+    assert phi[-1] > phi[0]
+
+
+def fly(env, policy, steps):
+    obs, _ = env.reset(seed=0)
+    totals = {k: 0.0 for k in COMPONENTS}
+    ret = 0.0
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(policy(obs))
+        ret += float(reward[0])
+        for k, v in info["reward_components"].items():
+            totals[k] += float(v[0])
+        if term[0] or trunc[0]:
+            break
+    return ret, totals
+
+
+def hover_policy(env):
+    def act(obs):
+        a = np.zeros((1, 4), np.float32)
+        a[:, 0] = env.drone.hover_action
+        return a
+    return act
+
+
+def quiet(track):
+    return icarus.make_env("mujoco", track, num_envs=1, seed=0, start_position_noise=0.0,
+                           start_yaw_noise=0.0)
+
+
+def test_hovering_in_front_of_a_gate_earns_no_progress():
+    env = quiet(ONE_GATE)
+    _, parts = fly(env, hover_policy(env), 100)
+    assert parts["progress"] == pytest.approx(0.0, abs=1e-9)
+    assert parts["gate_pass"] == 0.0
+
+
+def test_flying_through_the_gate_earns_more_than_hovering_before_it():
+    env = quiet(ONE_GATE)
+    hovered, _ = fly(env, hover_policy(env), 150)
+    env = quiet(ONE_GATE)
+    flown, parts = fly(env, ScriptedPilot(env.drone), 150)
+    assert parts["gate_pass"] > 0 and parts["completion"] > 0
+    assert parts["progress"] > 3.0  # about the 4 m to the gate centre
+    assert flown > hovered + 10.0
+
+
+def test_running_std_matches_numpy():
+    rng = np.random.default_rng(2)
+    data = rng.normal(3.0, 2.0, size=1000)
+    stats = RunningStd()
+    for chunk in np.array_split(data, 37):
+        stats.update(chunk)
+    assert stats.mean == pytest.approx(data.mean())
+    assert stats.std == pytest.approx(data.std())
