@@ -1,0 +1,97 @@
+"""MuJoCo and PyBullet fly the same open-loop sequence within the stated tolerance."""
+
+import numpy as np
+import pytest
+
+from icarus import registry
+from icarus.backends.pybullet import PybulletRaceEnv
+from icarus.errors import IcarusUserError
+from icarus.parity import (
+    ATTITUDE_TOLERANCE,
+    POSITION_TOLERANCE,
+    attitude_difference,
+    compare_backends,
+    open_loop_commands,
+)
+from icarus.state import GRAVITY, euler_to_quat, quat_to_euler
+
+
+@pytest.fixture(scope="module")
+def parity():
+    return compare_backends("mujoco", "pybullet")
+
+
+def test_sequence_exercises_every_axis() -> None:
+    commands = open_loop_commands(control_hz=50, duration=2.0)
+    assert commands.shape == (100, 4)
+    assert commands[0, 0] > 1.2 * GRAVITY  # take-off
+    for axis in (1, 2, 3):  # roll, pitch and yaw rate steps
+        assert np.abs(commands[:, axis]).max() == pytest.approx(2.0)
+    assert (commands[:, 1] < 0).any() and (commands[:, 2] < 0).any()  # out and back
+
+
+def test_mujoco_and_pybullet_agree_within_tolerance(parity) -> None:
+    ok, problems = parity.within()
+    assert ok, problems
+    assert parity.at(1.0)["position_m"] <= POSITION_TOLERANCE[1.0]
+    assert parity.at(2.0)["attitude_rad"] <= ATTITUDE_TOLERANCE[2.0]
+
+
+def test_parity_flight_is_not_trivial(parity) -> None:
+    """The drones climbed, tilted and yawed, and the engines really differ."""
+    a, _ = parity.states
+    assert a.position[-1, 2] - a.position[0, 2] > 1.0
+    yaw = quat_to_euler(a.quaternion)[:, 2]
+    assert yaw[-1] - yaw[0] == pytest.approx(1.0, abs=0.05)
+    roll = quat_to_euler(a.quaternion)[:, 0]
+    assert roll.max() > 0.35
+    assert parity.position_error[-1] > 0.0  # two engines, not one run twice
+
+
+def test_same_backend_twice_is_exact() -> None:
+    result = compare_backends("pybullet", "pybullet", duration=0.5)
+    assert result.at(0.5) == {"position_m": 0.0, "attitude_rad": 0.0, "velocity_mps": 0.0,
+                              "rate_radps": 0.0}
+
+
+class _DampedPybullet(PybulletRaceEnv):
+    """The classic mistake: PyBullet's default damping (0.04) left on."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+        for body in self._bodies:
+            self._client.changeDynamics(body, -1, linearDamping=0.04, angularDamping=0.04)
+
+
+class _BoxInertiaPybullet(PybulletRaceEnv):
+    """The other classic: the inertia PyBullet derives from the collision box."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+        half = self.drone.arm_length * 0.35
+        ex, ey, ez = 2 * half, half, 0.4 * half
+        m = self.drone.mass
+        box = [m / 12 * (ey**2 + ez**2), m / 12 * (ex**2 + ez**2), m / 12 * (ex**2 + ey**2)]
+        for body in self._bodies:
+            self._client.changeDynamics(body, -1, localInertiaDiagonal=box)
+
+
+@pytest.mark.parametrize("broken", [_DampedPybullet, _BoxInertiaPybullet])
+def test_tolerance_catches_a_broken_backend(monkeypatch, broken) -> None:
+    monkeypatch.setitem(registry._extra_backends, "broken", broken)
+    ok, problems = compare_backends("mujoco", "broken").within()
+    assert not ok and problems
+
+
+def test_attitude_difference() -> None:
+    qa = euler_to_quat(np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]]))
+    qb = euler_to_quat(np.array([[0.1, 0.2, 0.3 + 1e-9], [0.0, 0.0, 0.5]]))
+    np.testing.assert_allclose(attitude_difference(qa, qb), [1e-9, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(attitude_difference(qa, -qb), [1e-9, 0.5], rtol=1e-6)
+    assert attitude_difference(qa, qa).tolist() == [0.0, 0.0]
+
+
+def test_interrupted_flight_is_an_error() -> None:
+    falling = np.zeros((100, 4))  # no thrust for 2 s from 10 m: hits the ground
+    with pytest.raises(IcarusUserError, match="ended at step"):
+        compare_backends("mujoco", "pybullet", commands=falling)
