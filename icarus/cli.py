@@ -200,6 +200,68 @@ def eval_cmd(
             console.print(f"report written to {json_out}")
 
 
+@app.command()
+def train(
+    backend: Annotated[str | None, typer.Option(help="Physics backend [default: mujoco].")] = None,
+    track: Annotated[
+        str | None, typer.Option(help="Track name or TOML file [default: straight-3].")
+    ] = None,
+    steps: Annotated[
+        int | None, typer.Option(min=1, help="Total env steps to train [default: 1000000].")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Run directory [default: runs/<track>-seed<seed>].")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(min=0, help="Seed [default: 0].")] = None,
+    num_envs: Annotated[
+        int | None, typer.Option(min=1, help="Drones per env [default: 256].")
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option(help="TOML file with [env], [train], [curriculum] tables.")
+    ] = None,
+    resume: Annotated[
+        Path | None, typer.Option(help="Continue the run in this directory from its last "
+                                       "checkpoint (steps, optimizer, normalization, stage).")
+    ] = None,
+    eval_episodes: Annotated[
+        int | None, typer.Option(min=0, help="Episodes of the final report [default: 100].")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar or table.")] = False,
+) -> None:
+    """Train a PPO pilot; the run directory gets config, TensorBoard logs, checkpoints,
+    the final model and an evaluation report (eval.json)."""
+    from .config import load_run_config
+    from .registry import get_backend
+    from .track import get_track
+    from .training import evaluate_run, load_resume_config
+    from .training import train as run_training
+
+    flags = {"backend": backend, "track": track, "steps": steps, "seed": seed,
+             "num_envs": num_envs, "eval_episodes": eval_episodes}
+    if resume is not None:
+        if out is not None and out.resolve() != resume.resolve():
+            raise IcarusUserError(
+                f"--resume {resume} continues in its own directory; drop --out {out}"
+            )
+        out = resume
+        run_config = load_resume_config(resume, config, **flags)
+    else:
+        run_config = load_run_config(config, **flags)
+    t = run_config.train
+    get_backend(t.backend)  # fail fast on names, before building anything
+    get_track(t.track)
+    if out is None:
+        out = Path("runs") / f"{Path(t.track).stem}-seed{t.seed}"
+    run = run_training(run_config, out, resume=resume is not None, quiet=quiet)
+    if t.eval_episodes > 0:
+        report = evaluate_run(run, t.eval_episodes)
+        if not quiet:
+            print_report(report)
+    if not quiet:
+        console.print(f"run written to {out} ({int(run.model.num_timesteps)} steps, "
+                      f"{run.wall_time:.0f} s of training); pilot: {out / 'pilot.npz'}")
+
+
 @app.command("check-backend")
 def check_backend(
     name: Annotated[str, typer.Argument(help="A registered backend (see `icarus backends`).")],

@@ -1,0 +1,221 @@
+"""Training configuration: PPO hyperparameters, the run, the curriculum.
+
+A run is configured by one TOML file with three tables, each validated by
+its own closed pydantic model (a misspelled key is an error that names it):
+
+- ``[env]``: ``icarus.env.EnvConfig`` (drone, rates, start randomization,
+  ``[env.reward]`` weights and progress mode);
+- ``[train]``: ``TrainConfig`` (backend, track, steps, PPO, checkpoints);
+- ``[curriculum]``: ``CurriculumConfig`` (3 -> 5 -> 10 gate stages).
+
+Precedence is defaults < file < command-line flags (``load_run_config``).
+The resolved ``RunConfig`` is written into every run directory
+(``config.toml``), so a run is reproducible from its folder alone.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .env import EnvConfig
+from .errors import IcarusUserError
+from .track import format_validation_error
+
+
+class TrainConfig(BaseModel):
+    """What to train on, PPO's hyperparameters, and how the run is saved."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    backend: str = Field("mujoco", description="Physics backend (see `icarus backends`).")
+    track: str = Field(
+        "straight-3",
+        description="Track name or TOML file; with a curriculum, its family gives the stages.",
+    )
+    steps: int = Field(
+        1_000_000, ge=1, le=10_000_000_000, description="Total env steps (all drones) to train."
+    )
+    seed: int = Field(0, ge=0, description="Seed of the policy init, the env and PPO's sampling.")
+    num_envs: int = Field(256, ge=1, le=8192, description="Drones simulated in the one env.")
+
+    # PPO (stable-baselines3 names). Rollout = num_envs * n_steps transitions.
+    learning_rate: float = Field(
+        3e-4, gt=0, le=1, allow_inf_nan=False, description="Adam step size at the start."
+    )
+    lr_schedule: Literal["constant", "linear"] = Field(
+        "constant", description="'linear' decays the rate to 0 over `steps`."
+    )
+    n_steps: int = Field(64, ge=1, le=100_000, description="Steps per drone per rollout.")
+    batch_size: int = Field(4096, ge=2, description="Minibatch size of the PPO update.")
+    n_epochs: int = Field(5, ge=1, le=100, description="Passes over each rollout.")
+    gamma: float = Field(0.99, gt=0, le=1, description="Discount factor.")
+    gae_lambda: float = Field(0.95, ge=0, le=1, description="GAE lambda.")
+    clip_range: float = Field(0.2, gt=0, le=1, description="PPO ratio clip.")
+    ent_coef: float = Field(0.0, ge=0, le=1, description="Entropy bonus coefficient.")
+    vf_coef: float = Field(0.5, ge=0, le=10, description="Value loss coefficient.")
+    max_grad_norm: float = Field(0.5, gt=0, le=100, description="Gradient clip norm.")
+    target_kl: float | None = Field(
+        None, gt=0, description="Stop an update's epochs early past this KL (None: never)."
+    )
+    log_std_init: float = Field(
+        -0.5, ge=-5, le=2, description="Initial log std of the Gaussian policy."
+    )
+    net_arch: list[int] = Field(
+        default_factory=lambda: [256, 256],
+        min_length=1, max_length=8, description="Hidden layer sizes of policy and value MLPs.",
+    )
+    activation: Literal["tanh", "relu"] = Field("tanh", description="Hidden activation.")
+    normalize_obs: bool = Field(
+        True, description="Running observation normalization (VecNormalize), saved with the model."
+    )
+    normalize_reward: bool = Field(
+        False, description="VecNormalize's return scaling (the env's own: [env.reward] normalize)."
+    )
+    clip_obs: float = Field(10.0, gt=0, le=1000, description="Clip of normalized observations.")
+    torch_threads: int = Field(
+        1, ge=0, le=256, description="Torch CPU threads (0: torch's default)."
+    )
+
+    # The run directory.
+    checkpoint_every: int = Field(
+        250_000, ge=1, description="Write a checkpoint every this many env steps."
+    )
+    keep_checkpoints: int = Field(3, ge=1, le=1000, description="Checkpoints kept (newest).")
+    eval_episodes: int = Field(
+        100, ge=0, le=100_000, description="Episodes of the final evaluation report (0: none)."
+    )
+
+    @model_validator(mode="after")
+    def _batch_fits(self) -> TrainConfig:
+        rollout = self.num_envs * self.n_steps
+        if self.batch_size > rollout:
+            raise ValueError(
+                f"batch_size ({self.batch_size}) exceeds the rollout num_envs x n_steps "
+                f"({self.num_envs} x {self.n_steps} = {rollout}); lower it to at most {rollout}"
+            )
+        return self
+
+
+class CurriculumConfig(BaseModel):
+    """Stages of growing gate count on one track family, promoted on success."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(False, description="Train through the stages instead of one track.")
+    family: str | None = Field(
+        None,
+        description="Track family of the stages ('straight', 'circle', 'slalom', ...); "
+        "default: the family of [train] track.",
+    )
+    stages: list[int] = Field(
+        default_factory=lambda: [3, 5, 10], min_length=1, max_length=20,
+        description="Gate count of each stage, in order.",
+    )
+    window: int = Field(50, ge=1, le=100_000, description="Episodes of the success rate.")
+    threshold: float = Field(
+        0.8, gt=0, le=1, description="Success rate over the window that promotes."
+    )
+    lr_decay: float = Field(
+        0.7, gt=0, le=1, description="Learning-rate factor applied at each promotion."
+    )
+
+    @model_validator(mode="after")
+    def _stages_valid(self) -> CurriculumConfig:
+        if any(n < 1 for n in self.stages):
+            raise ValueError(f"stages: gate counts must be >= 1, got {self.stages}")
+        return self
+
+    def stage_tracks(self, track: str) -> list[str]:
+        """Track names of the stages (``family-N``)."""
+        family = self.family or _family_of(track)
+        return [f"{family}-{n}" for n in self.stages]
+
+
+def _family_of(track: str) -> str:
+    head, sep, tail = str(track).rpartition("-")
+    if not sep or not tail.isdigit():
+        raise IcarusUserError(
+            f"curriculum: cannot tell the track family of {track!r}; set [curriculum] family "
+            "(e.g. 'straight' or 'circle') or train on a family track such as straight-3"
+        )
+    return head
+
+
+class RunConfig(BaseModel):
+    """The resolved configuration of a training run (written to the run directory)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    env: EnvConfig = Field(default_factory=EnvConfig)
+    train: TrainConfig = Field(default_factory=TrainConfig)
+    curriculum: CurriculumConfig = Field(default_factory=CurriculumConfig)
+
+    def to_toml(self) -> str:
+        """TOML that ``load_run_config`` reads back to the same config."""
+        return _to_toml(self.model_dump(mode="json", exclude_none=True))
+
+
+TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig}
+
+
+def load_run_config(config_file: Path | None = None, **flags: Any) -> RunConfig:
+    """Defaults < ``config_file``'s tables < ``flags`` (``[train]`` keys; None = not given)."""
+    from .cli import read_toml
+
+    data: dict[str, Any] = {}
+    if config_file is not None:
+        data = read_toml(Path(config_file), "config")
+        unknown = set(data) - set(TABLES)
+        if unknown:
+            raise IcarusUserError(
+                f"{config_file}: unknown table(s) {sorted(unknown)}; valid: {', '.join(TABLES)}"
+            )
+    tables: dict[str, Any] = {}
+    for name, model in TABLES.items():
+        table = dict(data.get(name, {}))
+        if not isinstance(data.get(name, {}), dict):
+            raise IcarusUserError(f"{config_file}: [{name}] must be a table")
+        source = f"{config_file} [{name}]" if config_file is not None else name
+        if name == "train":
+            given = {k: v for k, v in flags.items() if v is not None}
+            table.update(given)
+            if given:
+                source += " (with command-line options)"
+        try:
+            tables[name] = model.model_validate(table)
+        except ValidationError as exc:
+            raise IcarusUserError(format_validation_error(exc, source)) from None
+    return RunConfig(**tables)
+
+
+def _to_toml(data: dict[str, Any]) -> str:
+    """A small TOML writer for nested dicts of scalars and lists of scalars."""
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+    lines: list[str] = []
+
+    def table(prefix: str, d: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
+        nested = {k: v for k, v in d.items() if isinstance(v, dict)}
+        if prefix:
+            lines.append(f"[{prefix}]")
+        lines.extend(f"{k} = {value(v)}" for k, v in scalars.items())
+        lines.append("")
+        for k, v in nested.items():
+            table(f"{prefix}.{k}" if prefix else k, v)
+
+    table("", data)
+    return "\n".join(lines).lstrip("\n")

@@ -1,0 +1,433 @@
+"""``icarus train``: PPO on the batched env, with metrics, checkpoints, resume and a report.
+
+A run directory holds::
+
+    config.toml              the resolved RunConfig (defaults < file < flags)
+    tb/                      TensorBoard events and progress.csv (SB3 logger)
+    checkpoints/step_N/      model.zip (weights + optimizer), vecnormalize.pkl, state.json
+    final/                   the same for the end of training
+    pilot.npz                the exported actor + observation statistics (torch-free)
+    eval.json                the evaluation report (icarus.evaluation)
+
+Checkpoints are written into a temporary folder and renamed into place, so a
+run killed mid-write never leaves a half checkpoint that ``--resume`` would
+pick; the newest ``keep_checkpoints`` are kept. ``state.json`` carries the
+step count and the curriculum's stage and counters.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from .config import RunConfig
+from .errors import IcarusUserError
+from .reward import COMPONENTS
+
+CHECKPOINT_PREFIX = "step_"
+
+
+# --- callbacks ---------------------------------------------------------------------------
+
+
+class RaceMetricsCallback(BaseCallback):
+    """Log race statistics and every reward component from the episode-end ``info``.
+
+    Per rollout (over the episodes that finished in it): ``race/success_rate``,
+    ``race/crash_rate``, ``race/gates_passed_mean``, ``race/avg_speed_at_gates``
+    and ``reward/<component>`` (the mean per-episode sum of each component; they
+    add up to the mean episode return).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._reset()
+        self.last: dict[str, float] = {}
+
+    def _reset(self) -> None:
+        self.episodes = 0
+        self.successes = 0
+        self.crashes = 0
+        self.gates = 0
+        self.speeds: list[float] = []
+        self.components = dict.fromkeys(COMPONENTS, 0.0)
+
+    def _on_step(self) -> bool:
+        dones = self.locals.get("dones")
+        if dones is None or not np.any(dones):
+            return True
+        infos = self.locals["infos"]
+        for i in np.flatnonzero(dones):
+            info = infos[i]
+            if "gates_passed" not in info:
+                continue
+            self.episodes += 1
+            self.successes += bool(info["success"])
+            self.crashes += info["crash_cause"] != "none"
+            self.gates += int(info["gates_passed"])
+            if info["speed"] is not None:
+                self.speeds.append(float(info["speed"]))
+            for name, value in info["reward_components"].items():
+                self.components[name] += value
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.episodes == 0:
+            return
+        n = self.episodes
+        stats = {
+            "race/success_rate": self.successes / n,
+            "race/crash_rate": self.crashes / n,
+            "race/gates_passed_mean": self.gates / n,
+            "race/episodes": float(n),
+        }
+        # NaN (a gap in TensorBoard) when no gate was passed: a speed of 0 would be a lie.
+        stats["race/avg_speed_at_gates"] = float(np.mean(self.speeds)) if self.speeds else np.nan
+        for name, total in self.components.items():
+            stats[f"reward/{name}"] = total / n
+        for key, value in stats.items():
+            self.logger.record(key, value)
+        self.last = stats
+        self._reset()
+
+
+class ProgressCallback(BaseCallback):
+    """A rich progress bar with steps/s and ETA; shows stage and recent success."""
+
+    def __init__(self, total_steps: int, metrics: RaceMetricsCallback,
+                 curriculum: Any | None = None) -> None:
+        super().__init__()
+        self.total_steps = total_steps
+        self.metrics = metrics
+        self.curriculum = curriculum
+        self._progress = None
+        self._task = None
+
+    def _on_training_start(self) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._progress = Progress(
+            TextColumn("[bold]train[/bold] {task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]} steps/s"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self._progress.start()
+        self._task = self._progress.add_task(
+            self._description(), total=self.total_steps, completed=self.num_timesteps, rate="-"
+        )
+        self._t0, self._s0 = time.time(), self.num_timesteps
+
+    def _description(self) -> str:
+        parts = []
+        if self.curriculum is not None:
+            parts.append(f"stage {self.curriculum.stage} {self.curriculum.track}")
+        if "race/success_rate" in self.metrics.last:
+            parts.append(f"success {100 * self.metrics.last['race/success_rate']:.0f}%")
+            parts.append(f"gates {self.metrics.last['race/gates_passed_mean']:.2f}")
+        return " ".join(parts) or "-"
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        elapsed = max(time.time() - self._t0, 1e-9)
+        rate = (self.num_timesteps - self._s0) / elapsed
+        self._progress.update(self._task, completed=self.num_timesteps, rate=f"{rate:,.0f}",
+                              description=self._description())
+
+    def _on_training_end(self) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=self.num_timesteps)
+            self._progress.stop()
+
+
+class CheckpointCallback(BaseCallback):
+    """Every ``every`` steps, at the start of a rollout (after an update), save a checkpoint."""
+
+    def __init__(self, run: Run) -> None:
+        super().__init__()
+        self.run = run
+        self.next_at = 0
+
+    def _on_training_start(self) -> None:
+        every = self.run.config.train.checkpoint_every
+        self.next_at = (self.num_timesteps // every + 1) * every
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps >= self.next_at:
+            self.run.save_checkpoint()
+            every = self.run.config.train.checkpoint_every
+            self.next_at = (self.num_timesteps // every + 1) * every
+
+    def _on_step(self) -> bool:
+        return True
+
+
+# --- the run -----------------------------------------------------------------------------
+
+
+@dataclass
+class Run:
+    """A training run bound to its directory."""
+
+    config: RunConfig
+    out: Path
+    model: Any = None
+    venv: Any = None
+    curriculum: Any = None
+    wall_time: float = 0.0  # s spent in learn(), over all sessions of the run
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def checkpoints_dir(self) -> Path:
+        return self.out / "checkpoints"
+
+    def checkpoints(self) -> list[Path]:
+        """Complete checkpoints, oldest first."""
+        if not self.checkpoints_dir.is_dir():
+            return []
+        found = [p for p in self.checkpoints_dir.iterdir()
+                 if p.is_dir() and p.name.startswith(CHECKPOINT_PREFIX)
+                 and (p / "state.json").is_file()]
+        return sorted(found, key=lambda p: int(p.name.removeprefix(CHECKPOINT_PREFIX)))
+
+    def _state(self) -> dict[str, Any]:
+        return {
+            "num_timesteps": int(self.model.num_timesteps),
+            "wall_time": self.wall_time + (time.time() - self._learn_t0
+                                           if getattr(self, "_learn_t0", None) else 0.0),
+            "track": self.venv.env_method("track_name")[0],
+            "curriculum": self.curriculum.state_dict() if self.curriculum else None,
+        }
+
+    def _write(self, folder: Path) -> None:
+        """Model, normalization statistics and state into ``folder``, atomically."""
+        tmp = folder.with_name(f".tmp-{folder.name}-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        self.model.save(str(tmp / "model.zip"))
+        if hasattr(self.venv, "obs_rms"):
+            self.venv.save(str(tmp / "vecnormalize.pkl"))
+        (tmp / "state.json").write_text(json.dumps(self._state(), indent=2) + "\n")
+        if folder.exists():
+            old = folder.with_name(f".old-{folder.name}-{os.getpid()}")
+            folder.replace(old)
+            tmp.replace(folder)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.replace(folder)
+
+    def save_checkpoint(self) -> Path:
+        folder = self.checkpoints_dir / f"{CHECKPOINT_PREFIX}{int(self.model.num_timesteps):010d}"
+        self.checkpoints_dir.mkdir(parents=True, exist_ok=True)
+        self._write(folder)
+        for old in self.checkpoints()[: -self.config.train.keep_checkpoints]:
+            shutil.rmtree(old, ignore_errors=True)
+        return folder
+
+    def save_final(self) -> Path:
+        from .policies.sb3 import export_pilot
+
+        folder = self.out / "final"
+        self._write(folder)
+        vn = folder / "vecnormalize.pkl"
+        export_pilot(folder / "model.zip", vn if vn.is_file() else None, self.out / "pilot.npz",
+                     meta=self.pilot_meta())
+        return folder
+
+    def pilot_meta(self) -> dict[str, Any]:
+        c = self.config
+        return {
+            "trained_on": self.venv.env_method("track_name")[0],
+            "backend": c.train.backend,
+            "steps": int(self.model.num_timesteps),
+            "seed": c.train.seed,
+            "drone": c.env.drone,
+            "control_hz": c.env.control_hz,
+        }
+
+
+def _make_venv(config: RunConfig, track: str):
+    from . import make_env
+    from .policies.sb3 import RaceVecEnv
+
+    t = config.train
+    env = make_env(t.backend, track, num_envs=t.num_envs, seed=t.seed, config=config.env)
+    return RaceVecEnv(env)
+
+
+def _check_recipe(config: RunConfig, track: str) -> None:
+    from .track import get_track
+
+    if get_track(track).task == "hover" and config.env.reward.alive <= 0:
+        raise IcarusUserError(
+            f"track {track!r} is a hover task: hovering earns no progress, so with "
+            "[env.reward] alive = 0 nothing pays for staying up; set alive > 0 "
+            "(e.g. alive = 2.0, as in configs/hover.toml)"
+        )
+
+
+def prepare_out_dir(out: Path) -> None:
+    if (out / "config.toml").exists() or (out / "checkpoints").exists():
+        raise IcarusUserError(
+            f"{out} already holds a training run; continue it with --resume {out}, or "
+            "choose another --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def load_resume_config(run_dir: Path, config_file: Path | None, **flags: Any) -> RunConfig:
+    """The run's saved config, then ``config_file`` and ``flags`` on top (e.g. more steps)."""
+    from .cli import read_toml
+    from .config import TABLES, load_run_config
+
+    saved = run_dir / "config.toml"
+    if not saved.is_file():
+        raise IcarusUserError(
+            f"--resume {run_dir}: no config.toml there; point --resume at a run directory "
+            "written by `icarus train --out`"
+        )
+    base = read_toml(saved, "run config")
+    if config_file is not None:
+        extra = read_toml(config_file, "config")
+        for name in TABLES:
+            base.setdefault(name, {}).update(extra.get(name, {}))
+    merged = run_dir / ".resume-config.toml"
+    merged.write_text(RunConfig.model_validate(base).to_toml())
+    try:
+        return load_run_config(merged, **flags)
+    finally:
+        merged.unlink(missing_ok=True)
+
+
+def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = False,
+          callbacks: list[BaseCallback] | None = None) -> Run:
+    """Train (or continue, with ``resume``) the run in ``out``; returns the finished run."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from .curriculum.callback import CurriculumCallback
+    from .policies.sb3 import build_ppo, install_schedule
+
+    t, cur = config.train, config.curriculum
+    if t.torch_threads:
+        torch.set_num_threads(t.torch_threads)
+    run = Run(config=config, out=out)
+    state: dict[str, Any] = {}
+    checkpoint: Path | None = None
+    if resume:
+        found = run.checkpoints()
+        if (out / "final" / "state.json").is_file():
+            final_state = json.loads((out / "final" / "state.json").read_text())
+            last = found[-1] if found else None
+            last_steps = (json.loads((last / "state.json").read_text())["num_timesteps"]
+                          if last else -1)
+            if final_state["num_timesteps"] >= last_steps:
+                found = [*found, out / "final"]
+        if not found:
+            raise IcarusUserError(f"--resume {out}: no checkpoint found in {run.checkpoints_dir}")
+        checkpoint = found[-1]
+        state = json.loads((checkpoint / "state.json").read_text())
+        run.wall_time = float(state.get("wall_time", 0.0))
+    else:
+        prepare_out_dir(out)
+    (out / "config.toml").write_text(config.to_toml())
+
+    if cur.enabled:
+        curriculum = CurriculumCallback(cur.stage_tracks(t.track), cur.window, cur.threshold,
+                                        cur.lr_decay)
+        if state.get("curriculum"):
+            curriculum.load_state_dict(state["curriculum"])
+        track = curriculum.track
+        for stage_track in curriculum.stages:
+            _check_recipe(config, stage_track)
+    else:
+        curriculum = None
+        track = state.get("track", t.track)
+    _check_recipe(config, track)
+    run.curriculum = curriculum
+
+    venv = _make_venv(config, track)
+    venv.seed(t.seed + (int(state.get("num_timesteps", 0)) if resume else 0))
+    if checkpoint is not None and (checkpoint / "vecnormalize.pkl").is_file():
+        venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
+        venv.training = True
+    elif t.normalize_obs or t.normalize_reward:
+        venv = VecNormalize(venv, norm_obs=t.normalize_obs, norm_reward=t.normalize_reward,
+                            clip_obs=t.clip_obs, gamma=t.gamma)
+    run.venv = venv
+
+    if checkpoint is not None:
+        model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu")
+        install_schedule(model, t.learning_rate, t.lr_schedule,
+                         curriculum.lr_factor if curriculum else 1.0)
+    else:
+        model = build_ppo(venv, t)
+    run.model = model
+    model.set_logger(configure(str(out / "tb"), ["tensorboard", "csv"]))
+
+    metrics = RaceMetricsCallback()
+    chain: list[BaseCallback] = [metrics]
+    if curriculum is not None:
+        chain.append(curriculum)
+    chain.append(CheckpointCallback(run))
+    if not quiet:
+        chain.append(ProgressCallback(t.steps, metrics, curriculum))
+    chain += callbacks or []
+
+    remaining = t.steps - int(model.num_timesteps)
+    if remaining > 0:
+        run._learn_t0 = time.time()
+        model.learn(total_timesteps=remaining, callback=CallbackList(chain),
+                    reset_num_timesteps=not resume, progress_bar=False)
+        run.wall_time += time.time() - run._learn_t0
+        run._learn_t0 = None
+    run.save_final()
+    return run
+
+
+def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
+    """Fly the exported pilot on the run's final track and config; write ``eval.json``."""
+    from . import make_env
+    from .evaluation import evaluate, summarize, write_report
+    from .policies.sb3 import NumpyPilot
+
+    c = run.config
+    track = run.venv.env_method("track_name")[0]
+    pilot_path = run.out / "pilot.npz"
+    results = evaluate(
+        lambda n: make_env(c.train.backend, track, num_envs=n, seed=seed, config=c.env),
+        lambda env: NumpyPilot(pilot_path),
+        episodes=episodes,
+        seed=seed,
+    )
+    report = summarize(results, {
+        "policy": str(pilot_path), "backend": c.train.backend, "track": track, "seed": seed,
+        "drone": c.env.drone, "episode_time": c.env.episode_time,
+        "train_steps": int(run.model.num_timesteps), "train_wall_time_s": round(run.wall_time, 1),
+        "curriculum": run.curriculum.state_dict() if run.curriculum else None,
+    })
+    write_report(report, run.out / "eval.json")
+    return report
