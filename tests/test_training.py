@@ -1,0 +1,189 @@
+"""`icarus train` end to end on a tiny budget: run directory, TensorBoard tags, resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from icarus.cli import app
+from icarus.config import load_run_config
+from icarus.errors import IcarusUserError
+from icarus.reward import COMPONENTS
+
+# Small enough for seconds: 16 drones, 32-step rollouts, 1 s episodes so some end.
+TINY = """
+[env]
+episode_time = 1.0
+
+[train]
+num_envs = 16
+n_steps = 32
+batch_size = 256
+n_epochs = 2
+checkpoint_every = 1024
+keep_checkpoints = 2
+eval_episodes = 4
+
+[curriculum]
+enabled = true
+stages = [3, 5]
+"""
+
+REQUIRED_TAGS = {
+    *(f"reward/{name}" for name in COMPONENTS),
+    "race/success_rate",
+    "race/crash_rate",
+    "race/gates_passed_mean",
+    "race/avg_speed_at_gates",
+    "curriculum/stage",
+    "train/learning_rate",
+}
+
+
+def _tags(tb_dir: Path) -> set[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags: set[str] = set()
+    for events in tb_dir.glob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        tags |= set(acc.Tags()["scalars"])
+    return tags
+
+
+def _invoke(*args: str) -> None:
+    result = CliRunner().invoke(app, list(args), catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("train")
+    config = root / "tiny.toml"
+    config.write_text(TINY)
+    out = root / "run"
+    _invoke("train", "--steps", "3000", "--out", str(out), "--config", str(config),
+            "--seed", "3", "--quiet")
+    return out
+
+
+def test_short_run_writes_the_run_directory(short_run: Path) -> None:
+    checkpoints = sorted((short_run / "checkpoints").iterdir())
+    assert checkpoints, "no checkpoint written"
+    assert len(checkpoints) <= 2, "keep_checkpoints not applied"
+    for folder in [*checkpoints, short_run / "final"]:
+        assert (folder / "model.zip").is_file()
+        assert (folder / "vecnormalize.pkl").is_file()
+        assert json.loads((folder / "state.json").read_text())["num_timesteps"] > 0
+    assert not list((short_run / "checkpoints").glob(".tmp-*")), "temporary folder left behind"
+    assert (short_run / "pilot.npz").stat().st_size < 5_000_000
+    config = load_run_config(short_run / "config.toml")
+    assert config.train.seed == 3 and config.train.num_envs == 16
+    report = json.loads((short_run / "eval.json").read_text())
+    assert report["episodes"] == 4
+    assert {"success_rate_pct", "gates_completed_pct", "crash_rate_pct"} <= set(report["metrics"])
+
+
+def test_short_run_logs_every_tag(short_run: Path) -> None:
+    missing = REQUIRED_TAGS - _tags(short_run / "tb")
+    assert not missing, f"TensorBoard tags missing: {sorted(missing)}"
+
+
+def test_resume_continues_step_count_and_curriculum(short_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(short_run, run)
+    before = json.loads((run / "final" / "state.json").read_text())
+    _invoke("train", "--resume", str(run), "--steps", "5000", "--quiet")
+    after = json.loads((run / "final" / "state.json").read_text())
+    assert after["num_timesteps"] >= 5000 > before["num_timesteps"]
+    cur_before, cur_after = before["curriculum"], after["curriculum"]
+    assert cur_after["stage"] >= cur_before["stage"]
+    assert cur_after["total_episodes"] > cur_before["total_episodes"]
+    import csv
+
+    rows = list(csv.DictReader((run / "tb" / "progress.csv").open()))
+    steps = [int(r["time/total_timesteps"]) for r in rows if r.get("time/total_timesteps")]
+    assert steps == sorted(steps), "step count restarted on resume"
+    assert steps[-1] == after["num_timesteps"]
+
+
+def test_optimizer_and_normalization_survive_resume(short_run: Path) -> None:
+    from stable_baselines3 import PPO
+
+    model = PPO.load(str(short_run / "final" / "model.zip"), device="cpu")
+    state = model.policy.optimizer.state_dict()["state"]
+    assert state and all(int(s["step"]) > 0 for s in state.values()), "optimizer state not saved"
+    import pickle
+
+    with (short_run / "final" / "vecnormalize.pkl").open("rb") as f:
+        vn = pickle.load(f)
+    assert vn.obs_rms.count > 3000
+
+
+def test_eval_loads_a_run_directory(short_run: Path, tmp_path: Path) -> None:
+    report = tmp_path / "r.json"
+    for policy in (short_run, short_run / "final" / "model.zip"):
+        _invoke("eval", "--policy", str(policy), "--episodes", "3", "--json", str(report),
+                "--quiet")
+        assert json.loads(report.read_text())["episodes"] == 3
+
+
+def test_resume_of_an_empty_dir_is_a_user_error(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["train", "--resume", str(tmp_path)])
+    assert isinstance(result.exception, IcarusUserError)
+    assert "config.toml" in str(result.exception)
+
+
+def test_training_into_an_existing_run_is_refused(short_run: Path) -> None:
+    result = CliRunner().invoke(app, ["train", "--out", str(short_run), "--steps", "10"])
+    assert isinstance(result.exception, IcarusUserError)
+    assert "--resume" in str(result.exception)
+
+
+def test_hover_without_alive_reward_is_refused(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["train", "--track", "hover", "--steps", "10",
+                                      "--out", str(tmp_path / "h")])
+    assert isinstance(result.exception, IcarusUserError)
+    assert "alive" in str(result.exception)
+
+
+def test_pretrained_pilot_flies_straight_3() -> None:
+    """The shipped pilot (the full 100-episode figure is in docs/results.md)."""
+    from icarus import make_env
+    from icarus.evaluation import evaluate, summarize
+    from icarus.policies.loader import PRETRAINED, load_policy
+
+    assert PRETRAINED.stat().st_size < 5_000_000
+    results = evaluate(lambda n: make_env("mujoco", "straight-3", num_envs=n, seed=1),
+                       lambda env: load_policy("pretrained", env), episodes=20, seed=1)
+    assert summarize(results, {})["metrics"]["success_rate_pct"] >= 90.0
+
+
+def test_vec_env_adapter_infos() -> None:
+    from icarus import make_env
+    from icarus.policies.sb3 import RaceVecEnv
+
+    venv = RaceVecEnv(make_env("mujoco", "straight-3", num_envs=8, seed=0, episode_time=0.2))
+    obs = venv.reset()
+    assert obs.shape == (8, 39)
+    done_seen = False
+    for _ in range(12):
+        obs, reward, dones, infos = venv.step(np.zeros((8, 4), dtype=np.float32))
+        assert len(infos) == 8 and reward.shape == (8,)
+        for i in np.flatnonzero(dones):
+            done_seen = True
+            info = infos[i]
+            assert info["terminal_observation"].shape == (39,)
+            assert info["TimeLimit.truncated"] in (True, False)
+            assert set(info["episode"]) == {"r", "l", "t"}
+            assert {"gates_passed", "success", "crash_cause", "lap_time", "speed"} <= set(info)
+            total = sum(info["reward_components"].values())
+            assert total == pytest.approx(info["episode"]["r"], rel=1e-4, abs=1e-4)
+    assert done_seen
+    venv.close()
