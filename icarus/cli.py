@@ -8,6 +8,7 @@ traceback instead.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import tomllib
 from pathlib import Path
@@ -121,6 +122,10 @@ def tracks(
     console.print("Any other NAME is read as a TOML file; see docs/tracks.md.")
 
 
+def _vec(v: tuple[float, ...]) -> str:
+    return "(" + ", ".join(f"{x:.2f}" for x in v) + ")"
+
+
 @tracks_app.command("show")
 def tracks_show(
     name: Annotated[str, typer.Argument(help="Built-in track name or TOML file.")],
@@ -140,12 +145,13 @@ def tracks_show(
     console.print(f"[bold]{track.name}[/bold]: {track.description}")
     console.print(
         f"task {track.task}, {track.num_gates} gates x {track.laps} lap(s), start "
-        f"{tuple(round(v, 2) for v in track.start_position)} yaw {track.start_yaw:.2f} rad, "
-        f"arena {track.arena_min} .. {track.arena_max}"
+        f"{_vec(track.start_position)} yaw {track.start_yaw:.2f} rad, "
+        f"arena {_vec(track.arena_min)} .. {_vec(track.arena_max)}"
     )
     table = Table("#", "x", "y", "z", "yaw (deg)", "opening (m)", "frame (m)")
     for i, g in enumerate(track.gates):
-        table.add_row(str(i), *(f"{v:.2f}" for v in g.position), f"{g.yaw * 57.2958:.1f}",
+        yaw_deg = math.degrees(math.remainder(g.yaw, math.tau))
+        table.add_row(str(i), *(f"{v:.2f}" for v in g.position), f"{yaw_deg:.1f}",
                       f"{g.size:.2f}", f"{g.frame_width:.2f}")
     console.print(table)
 

@@ -220,7 +220,7 @@ class DroneRacingEnv(VectorEnv):
         self._state = state
         self._steps += 1
 
-        ta, rows = self.track_arrays, np.arange(self.num_envs)
+        ta = self.track_arrays
         target = self._course_index % ta.num_gates
         if ta.hover:
             passed = np.zeros(self.num_envs, dtype=bool)
@@ -296,7 +296,6 @@ class DroneRacingEnv(VectorEnv):
             self._state = self.physics_state()
             self._accel[ids] = 0.0
             obs = self._observe()
-        del rows
         return obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:

@@ -383,9 +383,11 @@ def get_track(name_or_path: str | Path | Track) -> Track:
     if path.suffix == ".toml" or path.exists():
         return load_track_file(path)
     examples = [f"{f}-{n}" for f in _FAMILIES for n in (3, 5, 8, 10)] + list(_FIXED)
+    close = did_you_mean(name, examples).rpartition(" (")[2]
+    hint = f" ({close}" if "did you mean" in close else ""
     raise IcarusUserError(
-        f"unknown track {name!r}: not a built-in name and not a .toml file"
-        f"{did_you_mean(name, examples)}"
+        f"unknown track {name!r}: not a built-in name and not a .toml file; built-in: "
+        f"{', '.join(builtin_track_names())} (N = gate count){hint}"
     )
 
 

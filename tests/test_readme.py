@@ -1,0 +1,47 @@
+"""The README's commands work: the two Quickstart targets exist, the examples run."""
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+BLOCKS = re.findall(r"```bash\n(.*?)```", README, flags=re.S)
+
+
+def commands(block: str) -> list[str]:
+    lines = [line.split("#")[0].strip() for line in block.splitlines()]
+    return [line for line in lines if line]
+
+
+def test_quickstart_is_exactly_make_demo_and_make_test():
+    assert commands(BLOCKS[0]) == ["make demo", "make test"]
+
+
+def test_ci_runs_the_readme_test_command():
+    assert "make test" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_make_targets_exist():
+    for target in ("demo", "test"):
+        proc = subprocess.run(["make", "-n", target], cwd=ROOT, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+
+
+def test_readme_icarus_examples_run(tmp_path):
+    examples = [c for block in BLOCKS[1:] for c in commands(block) if c.startswith("icarus ")]
+    assert examples, "the README shows icarus commands"
+    for line in examples:
+        args = shlex.split(line)[1:]
+        proc = subprocess.run([sys.executable, "-m", "icarus.cli", *args], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, f"{line}\n{proc.stdout}\n{proc.stderr}"
+
+
+def test_readme_python_example_runs():
+    code = re.findall(r"```python\n(.*?)```", README, flags=re.S)
+    assert code
+    for snippet in code:
+        exec(compile(snippet, "README.md", "exec"), {})
