@@ -128,3 +128,10 @@ def test_plugin_builds_and_installs_with_pip(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "r.json").read_text())["metrics"]["success_rate_pct"] == 100.0
     assert "toy" not in backend_names()  # installed into tmp_path only, not this venv
+
+
+def test_backends_guide_shows_the_tested_code() -> None:
+    """docs/backends.md reproduces the plugin package verbatim."""
+    guide = (Path(__file__).parents[1] / "docs" / "backends.md").read_text()
+    for path in ("pyproject.toml", "icarus_toy_backend/__init__.py"):
+        assert (PLUGIN_DIR / path).read_text() in guide, f"docs/backends.md is out of date: {path}"
