@@ -21,7 +21,9 @@ from icarus.env import DroneRacingEnv
 from icarus.state import GRAVITY, DroneState, quat_to_rotmat
 
 
-def drone_mjcf(params: DroneParams, num_drones: int, timestep: float) -> str:
+def drone_mjcf(
+    params: DroneParams, num_drones: int, timestep: float, integrator: str = "Euler"
+) -> str:
     """MJCF text for ``num_drones`` copies of ``params``."""
     ixx, iyy, izz = params.inertia
     arm = params.arm_length / np.sqrt(2.0)
@@ -44,7 +46,7 @@ def drone_mjcf(params: DroneParams, num_drones: int, timestep: float) -> str:
         )
     return (
         '<mujoco model="icarus">'
-        f'<option timestep="{timestep}" integrator="RK4" gravity="0 0 {-GRAVITY}" '
+        f'<option timestep="{timestep}" integrator="{integrator}" gravity="0 0 {-GRAVITY}" '
         'density="0" viscosity="0"><flag contact="disable"/></option>'
         '<default><geom contype="0" conaffinity="0" mass="0"/></default>'
         f"<worldbody>{''.join(bodies)}</worldbody></mujoco>"
@@ -55,11 +57,14 @@ class MujocoRaceEnv(DroneRacingEnv):
     """``DroneRacingEnv`` on MuJoCo; all ``num_envs`` drones in one model."""
 
     backend_name = "mujoco"
+    #: MuJoCo's semi-implicit Euler: 3.3x the speed of RK4 for free bodies here, and at
+    #: 2-4 ms steps its error is far below the parity tolerance (docs/results.md).
+    integrator = "Euler"
 
     def physics_init(self) -> None:
         n = self.num_envs
         self.model = mujoco.MjModel.from_xml_string(
-            drone_mjcf(self.drone, n, self.physics_dt)
+            drone_mjcf(self.drone, n, self.physics_dt, self.integrator)
         )
         self.data = mujoco.MjData(self.model)
         if self.model.nq != 7 * n or self.model.nv != 6 * n:

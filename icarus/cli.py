@@ -276,11 +276,13 @@ def check_backend(
     ] = None,
 ) -> None:
     """Run the conformance suite on a backend: one line per check, exit 1 on any failure."""
-    from .conformance import CHECKS, run_check
+    from .conformance import CHECKS, REQUIRED_CHECKS, run_check
     from .registry import did_you_mean, get_backend
 
     get_backend(name)
-    names = list(only or CHECKS)
+    names = list(only or REQUIRED_CHECKS)
+    if parity and "parity" not in names:
+        names.append("parity")
     for check in names:
         if check not in CHECKS:
             raise IcarusUserError(f"unknown check {check!r}{did_you_mean(check, CHECKS)}")
@@ -327,7 +329,7 @@ def main() -> None:
     """Entry point: run the app, turning user errors into one line and exit status 2."""
     debug = "--debug" in sys.argv[1:]
     try:
-        app(standalone_mode=False)
+        rc = app(standalone_mode=False)  # returns the code of typer.Exit instead of exiting
     except IcarusUserError as exc:
         if debug:
             raise
@@ -337,6 +339,9 @@ def main() -> None:
         err_console.print("aborted")
         sys.exit(130)
     except SystemExit:
+    parity: Annotated[
+        bool, typer.Option("--parity", help="Also compare an open-loop flight with MuJoCo.")
+    ] = False,
         raise
     except Exception as exc:  # click usage errors carry their own exit code
         import click
@@ -349,3 +354,5 @@ def main() -> None:
 
 if __name__ == "__main__":
     main()
+    if isinstance(rc, int) and rc != 0:
+        sys.exit(rc)

@@ -252,6 +252,21 @@ def check_robustness(backend: str, env_steps: int = 10_000) -> CheckResult:
                        f"{steps * num_envs / elapsed:.0f} env-steps/s")
 
 
+def check_parity(backend: str, reference: str = "mujoco") -> CheckResult:
+    """An open-loop flight agrees with the reference engine within the stated tolerance."""
+    from .parity import compare_backends
+
+    result = compare_backends(reference, backend)
+    ok, problems = result.within()
+    at = result.at(1.0)
+    return CheckResult(
+        "parity", ok,
+        f"vs {reference} by 1 s: position {1000 * at['position_m']:.2f} mm, "
+        f"attitude {1000 * at['attitude_rad']:.2f} mrad",
+        "; ".join(problems),
+    )
+
+
 CHECKS: dict[str, Callable[[str], CheckResult]] = {
     "spaces": check_spaces,
     "masked_reset": check_masked_reset,
@@ -261,7 +276,12 @@ CHECKS: dict[str, Callable[[str], CheckResult]] = {
     "rate_step": check_rate_step,
     "gate_flags": check_gate_flags,
     "robustness": check_robustness,
+    "parity": check_parity,
 }
+#: Checks a backend may legitimately fail (a competition simulator has its own physics);
+#: `icarus check-backend` runs them only when asked (--parity).
+OPTIONAL_CHECKS = frozenset({"parity"})
+REQUIRED_CHECKS = [name for name in CHECKS if name not in OPTIONAL_CHECKS]
 
 
 def run_check(backend: str, name: str) -> CheckResult:

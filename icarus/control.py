@@ -23,6 +23,7 @@ import numpy as np
 
 from .drone import DroneParams
 from .errors import IcarusUserError
+from .state import cross3
 
 # Command columns: mass-normalized collective thrust (m/s^2), then body rates (rad/s).
 COMMAND_DIM = 4
@@ -91,6 +92,9 @@ class RateController:
         self.gain = np.asarray(params.rate_gain, dtype=np.float64)
         self.allocation = mixer_matrix(params)
         self.allocation_inv = np.linalg.inv(self.allocation)
+        self._allocation_inv_t = np.ascontiguousarray(self.allocation_inv.T)
+        self._allocation_t = np.ascontiguousarray(self.allocation.T)
+        self._inertia_gain = self.inertia * self.gain
         self.max_motor_thrust = params.max_motor_thrust
         tau = params.motor_time_constant
         self.lag_alpha = 1.0 if tau == 0 else 1.0 - np.exp(-dt / tau)
@@ -102,15 +106,13 @@ class RateController:
 
     def motor_commands(self, command: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
         """(N, 4) clipped motor thrust setpoints (N) for CTBR ``command``."""
-        jw = self.inertia * omega_body
-        torque = self.inertia * self.gain * (command[:, 1:] - omega_body) + np.cross(
-            omega_body, jw
-        )
         wrench = np.empty((command.shape[0], 4))
         wrench[:, 0] = command[:, 0] * self.params.mass
-        wrench[:, 1:] = torque
-        motors = wrench @ self.allocation_inv.T
-        return np.clip(motors, 0.0, self.max_motor_thrust, out=motors)
+        wrench[:, 1:] = self._inertia_gain * (command[:, 1:] - omega_body)
+        wrench[:, 1:] += cross3(omega_body, self.inertia * omega_body)  # gyroscopic term
+        motors = wrench @ self._allocation_inv_t
+        np.maximum(motors, 0.0, out=motors)
+        return np.minimum(motors, self.max_motor_thrust, out=motors)
 
     def step(self, command: np.ndarray, omega_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance the motors one physics step; return thrust (N,) N and torque (N, 3) N m.
@@ -122,5 +124,5 @@ class RateController:
             self.motor_thrust[:] = setpoint
         else:
             self.motor_thrust += self.lag_alpha * (setpoint - self.motor_thrust)
-        wrench = self.motor_thrust @ self.allocation.T
+        wrench = self.motor_thrust @ self._allocation_t
         return wrench[:, 0], wrench[:, 1:]

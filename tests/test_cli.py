@@ -91,3 +91,32 @@ def test_check_backend_passes_on_mujoco():
                                  "--check", "free_fall"])
     assert result.exit_code == 0, result.stdout
     assert result.stdout.count("PASS") == 2
+
+
+def test_check_backend_exits_non_zero_on_a_failure(tmp_path, monkeypatch):
+    """A backend whose hover drifts fails the hover check, and the real CLI exits 1."""
+    plugin = tmp_path / "sinking_backend.py"
+    plugin.write_text(
+        "from icarus.backends.mujoco import MujocoRaceEnv\n"
+        "class Sinking(MujocoRaceEnv):\n"
+        "    def physics_step(self, command):\n"
+        "        command = command.copy()\n"
+        "        command[:, 0] *= 0.9\n"
+        "        super().physics_step(command)\n"
+    )
+    dist = tmp_path / "sinking-0.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: sinking\nVersion: 0.0\n")
+    (dist / "entry_points.txt").write_text("[icarus.backends]\nsinking = sinking_backend:Sinking\n")
+    env = {**__import__("os").environ, "PYTHONPATH": str(tmp_path)}
+    proc = subprocess.run([sys.executable, "-m", "icarus.cli", "check-backend", "sinking",
+                           "--check", "hover", "--check", "spaces"], capture_output=True,
+                          text=True, env=env, timeout=120)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "FAIL hover" in proc.stdout and "PASS spaces" in proc.stdout
+
+
+def test_check_backend_parity_option():
+    result = runner.invoke(app, ["check-backend", "pybullet", "--check", "spaces", "--parity"])
+    assert result.exit_code == 0, result.stdout
+    assert "parity" in result.stdout and "vs mujoco" in result.stdout

@@ -7,11 +7,11 @@ A new backend gets this whole suite by registering under the
 
 import pytest
 
-from icarus.conformance import CHECKS, run_check
+from icarus.conformance import REQUIRED_CHECKS, run_check
 from icarus.registry import backend_names
 
 
-@pytest.mark.parametrize("check", sorted(CHECKS))
+@pytest.mark.parametrize("check", REQUIRED_CHECKS)
 @pytest.mark.parametrize("backend", backend_names())
 def test_backend_conforms(backend: str, check: str) -> None:
     result = run_check(backend, check)
