@@ -20,6 +20,7 @@ from rich.console import Console
 from rich.table import Table
 
 from .errors import IcarusUserError
+from .progress import progress_bar
 
 app = typer.Typer(
     name="icarus",
@@ -173,6 +174,15 @@ def eval_cmd(
         bool | None, typer.Option(help="Start each episode at a random gate.")
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No table, only errors.")] = False,
+    plot: Annotated[
+        Path | None, typer.Option(help="Write a lap plot (PNG): both views, paths by speed.")
+    ] = None,
+    video: Annotated[
+        Path | None, typer.Option(help="Write an animation (GIF) of one episode.")
+    ] = None,
+    video_episode: Annotated[
+        int, typer.Option(min=0, help="Which episode --video shows (0 = the first).")
+    ] = 0,
 ) -> None:
     """Fly a policy for some episodes and report gates, success, crashes and lap times."""
     from . import make_env
@@ -187,12 +197,16 @@ def eval_cmd(
     env_config = env_config_from(
         config, drone=drone, episode_time=episode_time, random_start_gate=random_start_gate
     )
-    results = evaluate(
-        lambda n: make_env(backend, track_obj, num_envs=n, seed=seed, config=env_config),
-        lambda env: load_policy(policy, env),
-        episodes=episodes,
-        seed=seed,
-    )
+    _check_picture_options(plot, video, video_episode, episodes)
+    with progress_bar(episodes, "evaluating", disable=quiet) as advance:
+        results = evaluate(
+            lambda n: make_env(backend, track_obj, num_envs=n, seed=seed, config=env_config),
+            lambda env: load_policy(policy, env),
+            episodes=episodes,
+            seed=seed,
+            record_paths=plot is not None or video is not None,
+            progress=advance,
+        )
     report = summarize(
         results,
         {"policy": policy, "backend": backend, "track": track_obj.name, "seed": seed,
@@ -204,6 +218,34 @@ def eval_cmd(
         print_report(report)
         if json_out is not None:
             console.print(f"report written to {json_out}")
+    if plot is not None or video is not None:
+        from .plotting import animate_episode, plot_laps
+
+        dt = 1.0 / env_config.control_hz
+        if plot is not None:
+            plot_laps(track_obj, results, report, plot, dt=dt)
+            if not quiet:
+                console.print(f"lap plot written to {plot}")
+        if video is not None:
+            animate_episode(track_obj, results[video_episode], report, video, dt=dt)
+            if not quiet:
+                console.print(f"animation of episode {video_episode} written to {video}")
+
+
+def _check_picture_options(plot: Path | None, video: Path | None, video_episode: int,
+                           episodes: int) -> None:
+    """One-line errors for --plot/--video before any episode is flown."""
+    for path, suffix, flag in ((plot, ".png", "--plot"), (video, ".gif", "--video")):
+        if path is not None and path.suffix.lower() != suffix:
+            hint = " (MP4 needs a system ffmpeg; GIF does not)" if flag == "--video" else ""
+            raise IcarusUserError(f"{flag} {path}: write a {suffix} file{hint}")
+        if path is not None and path.is_dir():
+            raise IcarusUserError(f"{flag} {path} is a directory; give a file name")
+    if video_episode >= episodes:
+        raise IcarusUserError(
+            f"--video-episode {video_episode}: only {episodes} episode(s) are flown "
+            f"(0..{episodes - 1})"
+        )
 
 
 @app.command()
@@ -268,12 +310,36 @@ def train(
                       f"{run.wall_time:.0f} s of training); pilot: {out / 'pilot.npz'}")
 
 
+@app.command("plot")
+def plot_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="A run directory (TensorBoard logs in it).")],
+    out: Annotated[
+        Path | None, typer.Option(help="PNG to write [default: RUN_DIR/learning_curves.png].")
+    ] = None,
+    smoothing: Annotated[
+        float, typer.Option(min=0.0, max=0.99, help="EMA weight of the smoothed curves.")
+    ] = 0.6,
+) -> None:
+    """Plot a run's learning curves (success, gates, reward and its components, stages)."""
+    from .plotting import plot_learning_curves
+
+    if out is None:
+        if not run_dir.is_dir():
+            raise IcarusUserError(f"run directory {run_dir} does not exist")
+        out = run_dir / "learning_curves.png"
+    plot_learning_curves(run_dir, out, smoothing=smoothing)
+    console.print(f"learning curves written to {out}")
+
+
 @app.command("check-backend")
 def check_backend(
     name: Annotated[str, typer.Argument(help="A registered backend (see `icarus backends`).")],
     only: Annotated[
         list[str] | None, typer.Option("--check", help="Run only this check (repeatable).")
     ] = None,
+    parity: Annotated[
+        bool, typer.Option("--parity", help="Also compare an open-loop flight with MuJoCo.")
+    ] = False,
 ) -> None:
     """Run the conformance suite on a backend: one line per check, exit 1 on any failure."""
     from .conformance import CHECKS, REQUIRED_CHECKS, run_check
@@ -339,9 +405,6 @@ def main() -> None:
         err_console.print("aborted")
         sys.exit(130)
     except SystemExit:
-    parity: Annotated[
-        bool, typer.Option("--parity", help="Also compare an open-loop flight with MuJoCo.")
-    ] = False,
         raise
     except Exception as exc:  # click usage errors carry their own exit code
         import click
@@ -350,9 +413,9 @@ def main() -> None:
             exc.show()
             sys.exit(exc.exit_code)
         raise
+    if isinstance(rc, int) and rc != 0:
+        sys.exit(rc)
 
 
 if __name__ == "__main__":
     main()
-    if isinstance(rc, int) and rc != 0:
-        sys.exit(rc)

@@ -1,0 +1,592 @@
+"""Pictures of a race: lap plots, an animated flight, and learning curves.
+
+Everything renders with matplotlib's Agg backend (no display needed):
+
+- ``plot_laps``: top-down and side views of a track with every evaluated
+  flight path coloured by speed, crashes and missed gates marked, and the
+  headline metrics of the report in the title (``icarus eval --plot``).
+- ``animate_episode``: the same two views of one episode as an animated GIF,
+  written with pillow (``icarus eval --video``).
+- ``plot_learning_curves``: a run's TensorBoard scalars as one PNG
+  (``icarus plot RUN_DIR``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import IcarusUserError
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.colors import Normalize
+
+    from .evaluation import EpisodeResult
+    from .track import Track
+
+DEFAULT_DT = 1.0 / 50.0  # s between recorded positions (the default control rate)
+GATE_COLOR = "#444444"
+OPENING_COLOR = "#1f77b4"
+CRASH_COLORS = {
+    "ground": "#d62728",
+    "gate_frame": "#ff7f0e",
+    "out_of_arena": "#9467bd",
+    "non_finite_state": "#8c564b",
+}
+CMAP = "viridis"
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _check_image_path(path: Path, suffixes: Sequence[str], what: str) -> Path:
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise IcarusUserError(
+            f"{what} {path}: unsupported file type {path.suffix or '(none)'!r}; "
+            f"use {' or '.join(suffixes)}"
+        )
+    if path.exists() and path.is_dir():
+        raise IcarusUserError(f"{what} {path} is a directory; give a file name")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+# --- geometry -------------------------------------------------------------------------
+
+
+def _gate_axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Normal (passage direction) and lateral axis of a gate, both horizontal, unit."""
+    normal = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    lateral = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    return normal, lateral
+
+
+def _paths(results: Sequence[EpisodeResult]) -> list[np.ndarray]:
+    return [np.asarray(r.path, dtype=np.float64).reshape(-1, 3) for r in results]
+
+
+def _speeds(path: np.ndarray, dt: float) -> np.ndarray:
+    """Speed along each segment of a path of positions sampled every ``dt`` s."""
+    if len(path) < 2:
+        return np.zeros(0)
+    return np.linalg.norm(np.diff(path, axis=0), axis=1) / dt
+
+
+def _missed_gate(result: EpisodeResult, num_gates: int) -> int | None:
+    """Index of the gate an unfinished episode was flying towards, else None."""
+    if result.success:
+        return None
+    return (result.start_gate + result.gates_passed) % num_gates
+
+
+def _view_limits(track: Track, paths: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box of the gates, the start and the flown paths, clipped to the arena."""
+    pts = [np.array([g.position for g in track.gates]), np.array([track.start_position])]
+    pts += [p for p in paths if len(p)]
+    allp = np.concatenate(pts)
+    allp = allp[np.isfinite(allp).all(axis=1)]
+    pad = max(g.outer_half for g in track.gates) + 0.5
+    lo = np.maximum(allp.min(axis=0) - pad, np.asarray(track.arena_min) - 0.2)
+    hi = np.minimum(allp.max(axis=0) + pad, np.asarray(track.arena_max) + 0.2)
+    lo[2] = -0.3  # a strip of ground
+    return lo, hi
+
+
+# --- drawing --------------------------------------------------------------------------
+
+
+def _draw_gates_top(ax: Axes, track: Track, label: bool = True) -> None:
+    """Each gate as seen from above: its opening, its frame band, an arrow along its normal."""
+    for i, g in enumerate(track.gates):
+        c = np.asarray(g.position)
+        normal, lateral = _gate_axes(g.yaw)
+        h, outer = g.size / 2, g.outer_half
+        a, b = c - h * lateral, c + h * lateral
+        ax.plot([a[0], b[0]], [a[1], b[1]], color=OPENING_COLOR, lw=1.5, alpha=0.6,
+                solid_capstyle="butt", zorder=3)
+        for sign in (-1.0, 1.0):
+            p0, p1 = c + sign * h * lateral, c + sign * outer * lateral
+            ax.plot([p0[0], p1[0]], [p0[1], p1[1]], color=GATE_COLOR, lw=4.0,
+                    solid_capstyle="butt", zorder=3)
+        arrow = 0.35 + 0.35 * g.size
+        ax.annotate("", xy=(c[0] + arrow * normal[0], c[1] + arrow * normal[1]),
+                    xytext=(c[0], c[1]),
+                    arrowprops={"arrowstyle": "->", "color": GATE_COLOR, "lw": 1.0}, zorder=3)
+        if label:
+            off = c - (outer + 0.35) * lateral
+            ax.text(off[0], off[1], str(i), fontsize=7, color=GATE_COLOR, ha="center",
+                    va="center", zorder=4)
+
+
+def _draw_gates_side(ax: Axes, track: Track, label: bool = True) -> None:
+    """Each gate projected onto the x-z plane: the frame band and the opening inside it."""
+    from matplotlib.patches import Rectangle
+
+    for g in track.gates:
+        c = np.asarray(g.position)
+        normal, lateral = _gate_axes(g.yaw)
+        h, outer = g.size / 2, g.outer_half
+        wx = abs(lateral[0])  # how much of the gate's width the x-z view shows
+        ax.add_patch(Rectangle((c[0] - outer * wx, c[2] - outer), 2 * outer * wx, 2 * outer,
+                               facecolor=GATE_COLOR, edgecolor=GATE_COLOR, lw=1.0, alpha=0.75,
+                               zorder=3))
+        ax.add_patch(Rectangle((c[0] - h * wx, c[2] - h), 2 * h * wx, 2 * h,
+                               facecolor="white", edgecolor=OPENING_COLOR, lw=1.0, zorder=3))
+        if abs(normal[0]) > 0.2:
+            arrow = (0.35 + 0.35 * g.size) * np.sign(normal[0])
+            ax.annotate("", xy=(c[0] + arrow, c[2]), xytext=(c[0], c[2]),
+                        arrowprops={"arrowstyle": "->", "color": GATE_COLOR, "lw": 1.0},
+                        zorder=4)
+    if label:  # gates that project onto one spot share one label ("2,6")
+        spots: dict[tuple[float, float], list[int]] = {}
+        for i, g in enumerate(track.gates):
+            key = (round(g.position[0], 1), round(g.position[2] + g.outer_half, 1))
+            spots.setdefault(key, []).append(i)
+        for (x, z_top), ids in spots.items():
+            ax.text(x, z_top + 0.15, ",".join(map(str, ids)), fontsize=7, color=GATE_COLOR,
+                    ha="center", va="bottom", zorder=4)
+
+
+def _speed_collection(points: np.ndarray, speeds: np.ndarray, norm: Normalize, lw: float = 1.2,
+                      alpha: float = 0.85):
+    from matplotlib.collections import LineCollection
+
+    segments = np.stack([points[:-1], points[1:]], axis=1)
+    lc = LineCollection(segments, cmap=CMAP, norm=norm, linewidths=lw, alpha=alpha, zorder=2)
+    lc.set_array(speeds)
+    return lc
+
+
+def _setup_views(plt, track: Track, paths: list[np.ndarray], width: float, dpi: int,
+                 max_height: float = 10.0, legend_rows: int = 0):
+    """Top-down view above the side view on one x scale, both true to scale, and a colorbar.
+
+    The axes are placed by hand (in inches) so the figure is exactly as tall as
+    the two views need: no empty bands around fixed-aspect axes.
+    """
+    lo, hi = _view_limits(track, paths)
+    span = np.maximum(hi - lo, 1.0)
+    left, right, top_m, bottom, gap = 0.75, 1.05, 0.75, 0.5 + 0.22 * legend_rows, 0.6
+    axes_w = width - left - right
+    scale = axes_w / span[0]  # inches per metre
+    if top_m + bottom + gap + scale * (span[1] + span[2]) > max_height:
+        scale = (max_height - top_m - bottom - gap) / (span[1] + span[2])
+        axes_w = scale * span[0]
+    h_top, h_side = scale * span[1], scale * span[2]
+    height = top_m + bottom + gap + h_top + h_side
+    fig = plt.figure(figsize=(width, height), dpi=dpi)
+    x0 = left + (width - left - right - axes_w) / 2
+    side = fig.add_axes((x0 / width, bottom / height, axes_w / width, h_side / height))
+    top = fig.add_axes((x0 / width, (bottom + h_side + gap) / height, axes_w / width,
+                        h_top / height))
+    cax = fig.add_axes(((x0 + axes_w + 0.15) / width, bottom / height, 0.15 / width,
+                        (h_top + h_side + gap) / height))
+    top.set_ylabel("y (m)")
+    top.set_title("top-down", fontsize=9, loc="left")
+    side.set_xlabel("x (m)")
+    side.set_ylabel("z (m)")
+    side.set_title("side (looking along +y)", fontsize=9, loc="left")
+    for ax in (top, side):
+        ax.grid(True, lw=0.3, alpha=0.5)
+        ax.tick_params(labelsize=8)
+        ax.set_xlim(lo[0], lo[0] + span[0])
+    top.set_ylim(lo[1], lo[1] + span[1])
+    side.set_ylim(lo[2], lo[2] + span[2])
+    side.axhspan(lo[2] - 1.0, 0.0, color="#c8b89a", alpha=0.5, zorder=0)  # the ground
+    return fig, top, side, cax
+
+
+def _fmt(value: Any, spec: str, unit: str) -> str:
+    return "-" if value is None else f"{value:{spec}}{unit}"
+
+
+def headline(report: dict[str, Any]) -> str:
+    """The report's key numbers as two title lines."""
+    m = report.get("metrics", {})
+    first = (f"{report.get('policy', '?')} on {report.get('track', '?')} "
+             f"({report.get('backend', '?')}), {report.get('episodes', '?')} episodes, "
+             f"seed {report.get('seed', '?')}")
+    second = (f"success {_fmt(m.get('success_rate_pct'), '.0f', ' %')}  |  "
+              f"crash {_fmt(m.get('crash_rate_pct'), '.0f', ' %')}  |  "
+              f"gates {_fmt(m.get('gates_completed_pct'), '.0f', ' %')}  |  "
+              f"lap avg {_fmt(m.get('avg_lap_time'), '.2f', ' s')}, "
+              f"best {_fmt(m.get('best_lap_time'), '.2f', ' s')}  |  "
+              f"speed at gates {_fmt(m.get('avg_speed_at_gates'), '.1f', ' m/s')}")
+    return first + "\n" + second
+
+
+def plot_laps(
+    track: Track,
+    results: Sequence[EpisodeResult],
+    report: dict[str, Any],
+    path: Path,
+    dt: float = DEFAULT_DT,
+    dpi: int = 100,
+) -> Path:
+    """Top-down and side views of ``track`` with every path in ``results``; a PNG at ``path``.
+
+    ``results`` need recorded paths (``evaluate(..., record_paths=True)``);
+    ``dt`` is the time between recorded positions (1 / control_hz).
+    """
+    path = _check_image_path(path, (".png",), "plot")
+    if results and not any(len(r.path) for r in results):
+        raise ValueError("plot_laps needs paths: evaluate with record_paths=True")
+    plt = _pyplot()
+    from matplotlib.colors import Normalize
+    from matplotlib.lines import Line2D
+
+    paths = _paths(results)
+    speeds = [_speeds(p, dt) for p in paths]
+    finite = np.concatenate([s[np.isfinite(s)] for s in speeds] + [np.zeros(1)])
+    vmax = max(float(np.percentile(finite, 99.5)), 1.0)
+    norm = Normalize(vmin=0.0, vmax=vmax)
+
+    crashes = [(r.crash_cause, p[-1]) for r, p in zip(results, paths, strict=True)
+               if r.crash_cause != "none" and len(p)]
+    counts = Counter(cause for cause, _ in crashes)
+    timeouts = [p[-1] for r, p in zip(results, paths, strict=True)
+                if not r.success and r.crash_cause == "none" and len(p)]
+    missed = Counter(m for r in results if (m := _missed_gate(r, track.num_gates)) is not None
+                     ) if track.task == "race" else Counter()
+    n_legend = 3 + len(counts) + bool(timeouts) + bool(missed)
+    legend_cols = min(n_legend, 6)
+    legend_rows = math.ceil(n_legend / legend_cols)
+
+    fig, top, side, cax = _setup_views(plt, track, paths, 10.0, dpi, legend_rows=legend_rows)
+    _draw_gates_top(top, track)
+    _draw_gates_side(side, track)
+    sp = track.start_position
+    for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+        ax.plot(sp[i], sp[j], marker="^", color="black", ms=6, zorder=5, ls="none")
+    lw = 1.2 if len(paths) <= 20 else 0.6
+    alpha = 0.85 if len(paths) <= 20 else 0.4
+    for p, s in zip(paths, speeds, strict=True):
+        if len(p) < 2:
+            continue
+        top.add_collection(_speed_collection(p[:, [0, 1]], s, norm, lw, alpha))
+        side.add_collection(_speed_collection(p[:, [0, 2]], s, norm, lw, alpha))
+
+    # crashes: an x where each crashed episode ended, coloured by its cause
+    legend: list[Line2D] = [Line2D([], [], marker="^", color="black", ls="none", label="start")]
+    annotate = len(crashes) <= 8
+    for cause, end in crashes:
+        color = CRASH_COLORS.get(cause, "red")
+        for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+            ax.plot(end[i], end[j], marker="x", color=color, ms=8, mew=2, zorder=6, ls="none")
+            if annotate:
+                ax.annotate(cause, (end[i], end[j]), xytext=(4, 4), textcoords="offset points",
+                            fontsize=7, color=color, zorder=6)
+    for cause, n in counts.items():
+        legend.append(Line2D([], [], marker="x", color=CRASH_COLORS.get(cause, "red"), mew=2,
+                             ls="none", label=f"crash: {cause} ({n})"))
+
+    # time-outs: a small square where an episode ran out of time
+    for end in timeouts:
+        for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+            ax.plot(end[i], end[j], marker="s", mfc="none", mec="black", ms=5, zorder=6,
+                    ls="none")
+    if timeouts:
+        legend.append(Line2D([], [], marker="s", mfc="none", mec="black", ls="none",
+                             label=f"time limit ({len(timeouts)})"))
+
+    # missed gates: a red ring around the gate an unfinished episode never passed
+    for gate_index, n in sorted(missed.items()):
+        g = track.gates[gate_index]
+        c = g.position
+        r_ring = g.outer_half + 0.3
+        for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+            ax.add_patch(plt.Circle((c[i], c[j]), r_ring, fill=False, ec="red", lw=1.2,
+                                    ls="--", zorder=5))
+            ax.annotate(f"missed \u00d7{n}", (c[i], c[j] - r_ring), xytext=(0, -3),
+                        textcoords="offset points", fontsize=7, color="red", ha="center",
+                        va="top", zorder=6)
+    if missed:
+        legend.append(Line2D([], [], marker="o", mfc="none", mec="red", ls="none",
+                             label=f"missed gate ({sum(missed.values())} episodes)"))
+    legend.append(Line2D([], [], color=GATE_COLOR, lw=4, label="gate frame"))
+    legend.append(Line2D([], [], color=OPENING_COLOR, lw=1.5, label="gate opening"))
+
+    assert len(legend) == n_legend
+    box = side.get_position()
+    fig.legend(handles=legend, fontsize=8, loc="lower center", ncols=legend_cols,
+               bbox_to_anchor=(box.x0 + box.width / 2, 0.0), frameon=False)
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=CMAP)
+    fig.colorbar(sm, cax=cax, label="speed (m/s)")
+    fig.suptitle(headline(report), fontsize=10, y=1.0 - 0.08 / fig.get_figheight())
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def animate_episode(
+    track: Track,
+    result: EpisodeResult,
+    report: dict[str, Any],
+    path: Path,
+    dt: float = DEFAULT_DT,
+    fps: int = 12,
+    dpi: int = 64,
+    max_frames: int = 240,
+) -> Path:
+    """An animated GIF of one episode: the two views of ``plot_laps``, the drone flying."""
+    path = _check_image_path(path, (".gif",), "video")
+    points = np.asarray(result.path, dtype=np.float64).reshape(-1, 3)
+    if len(points) < 2:
+        raise ValueError("animate_episode needs a recorded path: evaluate with record_paths=True")
+    plt = _pyplot()
+    from matplotlib.colors import Normalize
+    from PIL import Image
+
+    speeds = _speeds(points, dt)
+    norm = Normalize(vmin=0.0, vmax=max(float(np.nanmax(speeds)), 1.0))
+    fig, top, side, cax = _setup_views(plt, track, [points], 9.0, dpi)
+    _draw_gates_top(top, track)
+    _draw_gates_side(side, track)
+    for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+        ax.plot(points[:, i], points[:, j], color="#bbbbbb", lw=0.6, zorder=1)  # where it goes
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=CMAP)
+    fig.colorbar(sm, cax=cax, label="speed (m/s)")
+    outcome = ("completed" if result.success else
+               f"crashed: {result.crash_cause}" if result.crash_cause != "none" else "timed out")
+    title = (f"{report.get('policy', '?')} on {track.name} ({report.get('backend', '?')}): "
+             f"{result.gates_passed}/{result.gates_to_pass} gates, {outcome}")
+    fig.suptitle(title + "\n ", fontsize=10, y=1.0 - 0.08 / fig.get_figheight())
+    fig.canvas.draw()  # render the static picture once
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+
+    seg = np.stack([points[:-1], points[1:]], axis=1)
+    trail_top = _speed_collection(seg[:1, 0, [0, 1]].repeat(2, 0), speeds[:1], norm, 1.8, 1.0)
+    trail_side = _speed_collection(seg[:1, 0, [0, 2]].repeat(2, 0), speeds[:1], norm, 1.8, 1.0)
+    top.add_collection(trail_top)
+    side.add_collection(trail_side)
+    (dot_top,) = top.plot([], [], "o", color="crimson", ms=6, zorder=7)
+    (dot_side,) = side.plot([], [], "o", color="crimson", ms=6, zorder=7)
+    clock = fig.text(0.5, 1.0, "", ha="center", va="top", fontsize=9)
+    renderer = fig.canvas.get_renderer()
+    # the clock sits on the title's second (blank) line
+    title_box = fig._suptitle.get_window_extent(renderer)
+    clock.set_position((0.5, (title_box.y0 + title_box.height * 0.45) / fig.bbox.height))
+
+    step = max(1, round(1.0 / (fps * dt)))
+    frames_idx = list(range(1, len(points), step))
+    if frames_idx[-1] != len(points) - 1:
+        frames_idx.append(len(points) - 1)
+    if len(frames_idx) > max_frames:  # long episodes: fewer, evenly spread frames
+        frames_idx = [int(k) for k in np.linspace(1, len(points) - 1, max_frames)]
+    rgb_frames: list[np.ndarray] = []
+    for k in frames_idx:
+        fig.canvas.restore_region(background)
+        trail_top.set_segments(seg[:k, :, [0, 1]])
+        trail_side.set_segments(seg[:k, :, [0, 2]])
+        trail_top.set_array(speeds[:k])
+        trail_side.set_array(speeds[:k])
+        dot_top.set_data([points[k, 0]], [points[k, 1]])
+        dot_side.set_data([points[k, 0]], [points[k, 2]])
+        clock.set_text(f"t = {k * dt:5.2f} s   speed {speeds[k - 1]:4.1f} m/s")
+        for artist in (trail_top, dot_top):
+            top.draw_artist(artist)
+        for artist in (trail_side, dot_side):
+            side.draw_artist(artist)
+        fig.draw_artist(clock)
+        rgb_frames.append(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy())
+    plt.close(fig)
+    # one palette for all frames (from the last, which shows the whole trail): smaller GIFs
+    palette = Image.fromarray(rgb_frames[-1]).quantize(colors=96)
+    frames = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE)
+              for f in rgb_frames]
+    durations = [int(1000 * step * dt)] * len(frames)
+    durations[-1] = 1500  # hold the last frame
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=durations, loop=0,
+                   optimize=False)
+    return path
+
+
+# --- learning curves ------------------------------------------------------------------
+
+PANELS: list[tuple[str, list[str], str]] = [
+    ("success and crash rate", ["race/success_rate", "race/crash_rate"], "fraction of episodes"),
+    ("gates passed per episode", ["race/gates_passed_mean"], "gates"),
+    ("episode reward", ["rollout/ep_rew_mean"], "reward"),
+    ("episode length", ["rollout/ep_len_mean"], "steps"),
+    ("speed at gates", ["race/avg_speed_at_gates"], "m/s"),
+    ("learning rate", ["train/learning_rate"], "learning rate"),
+    ("reward components", ["reward/*"], "reward per episode"),  # drawn full width, last
+]
+WIDE_PANEL = "reward components"
+STAGE_TAG = "curriculum/stage"
+SMOOTH_ABOVE = 50  # points: longer series get a smoothed line over the raw one
+
+
+def find_event_files(run_dir: Path) -> list[Path]:
+    """TensorBoard event files under ``run_dir`` (any depth), oldest first."""
+    run_dir = Path(run_dir)
+    if not run_dir.exists():
+        raise IcarusUserError(f"run directory {run_dir} does not exist")
+    if not run_dir.is_dir():
+        raise IcarusUserError(f"{run_dir} is not a directory; give the run directory")
+    files = sorted(p for p in run_dir.rglob("events.out.tfevents.*") if p.is_file())
+    if not files:
+        raise IcarusUserError(
+            f"{run_dir}: no TensorBoard event files (events.out.tfevents.*) in it or below; "
+            "give the directory that `icarus train` logged to"
+        )
+    return files
+
+
+def read_scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every scalar tag of a run as (steps, values), merged over its event files, by step.
+
+    A resumed run writes a new event file; where two files log the same step
+    the later file wins.
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    merged: dict[str, dict[int, float]] = {}
+    for file in find_event_files(run_dir):
+        acc = EventAccumulator(str(file), size_guidance={"scalars": 0})
+        try:
+            acc.Reload()
+        except Exception as exc:  # a corrupt or foreign file: say which
+            raise IcarusUserError(f"{file}: cannot read this event file: {exc}") from None
+        for tag in acc.Tags().get("scalars", []):
+            series = merged.setdefault(tag, {})
+            for event in acc.Scalars(tag):
+                series[int(event.step)] = float(event.value)
+    out = {}
+    for tag, series in merged.items():
+        steps = np.array(sorted(series), dtype=np.int64)
+        out[tag] = (steps, np.array([series[s] for s in steps], dtype=np.float64))
+    return out
+
+
+def _smooth(values: np.ndarray, weight: float) -> np.ndarray:
+    """TensorBoard-style exponential moving average (debiased); NaNs are skipped."""
+    out = np.empty_like(values)
+    last, count = 0.0, 0
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            out[i] = np.nan
+            continue
+        count += 1
+        last = weight * last + (1 - weight) * v
+        out[i] = last / (1 - weight**count)
+    return out
+
+
+def _stage_changes(scalars: dict[str, tuple[np.ndarray, np.ndarray]]) -> list[tuple[int, float]]:
+    """(step, new stage) wherever ``curriculum/stage`` changes."""
+    if STAGE_TAG not in scalars:
+        return []
+    steps, values = scalars[STAGE_TAG]
+    return [(int(steps[i]), float(values[i])) for i in range(1, len(values))
+            if values[i] != values[i - 1]]
+
+
+def _panel_tags(scalars: dict[str, tuple[np.ndarray, np.ndarray]]
+                ) -> list[tuple[str, list[str], str]]:
+    """The panels to draw and their tags; tags without one finite value are left out."""
+    plottable = {t for t, (_, v) in scalars.items() if np.isfinite(v).any()}
+    panels = []
+    for title, patterns, ylabel in PANELS:
+        tags: list[str] = []
+        for pattern in patterns:
+            if pattern.endswith("/*"):
+                tags += sorted(t for t in plottable if t.startswith(pattern[:-1]))
+            elif pattern in plottable:
+                tags.append(pattern)
+        if tags:
+            panels.append((title, tags, ylabel))
+    if not panels:  # not an icarus run: show whatever it logged
+        others = sorted(t for t in plottable if t != STAGE_TAG)[:8]
+        panels = [(t, [t], "") for t in others]
+    return panels
+
+
+def _draw_panel(ax: Axes, scalars: dict[str, tuple[np.ndarray, np.ndarray]], title: str,
+                tags: list[str], ylabel: str, stages: list[tuple[int, float]],
+                smoothing: float, legend_outside: bool = False) -> None:
+    from matplotlib.ticker import EngFormatter
+
+    for tag in tags:
+        steps, values = scalars[tag]
+        label = tag.split("/", 1)[-1] if len(tags) > 1 else None
+        if len(values) > SMOOTH_ABOVE and smoothing > 0:
+            (raw,) = ax.plot(steps, values, lw=0.8, alpha=0.3)
+            ax.plot(steps, _smooth(values, smoothing), lw=1.5, color=raw.get_color(),
+                    label=label)
+        else:
+            ax.plot(steps, values, lw=1.5, marker="." if len(values) < 30 else None, ms=4,
+                    label=label)
+    for k, (step, stage) in enumerate(stages):
+        ax.axvline(step, color="grey", ls="--", lw=0.8, zorder=0,
+                   label="stage change" if k == 0 and len(tags) > 1 else None)
+        ax.text(step, 0.98, f" stage {stage:g}", transform=ax.get_xaxis_transform(),
+                fontsize=7, color="grey", va="top", ha="left", rotation=90)
+    ax.set_title(title, fontsize=10)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.set_xlabel("timesteps", fontsize=8)
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4), useOffset=False)
+    ax.tick_params(labelsize=8)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    if ax.get_legend_handles_labels()[0]:
+        if legend_outside:
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        else:
+            ax.legend(fontsize=7, loc="best")
+
+
+def plot_learning_curves(run_dir: Path, path: Path, smoothing: float = 0.6,
+                         dpi: int = 100) -> Path:
+    """The learning curves of a run's TensorBoard logs as one PNG; returns ``path``.
+
+    Panels (each only when its tags were logged): success and crash rate,
+    gates passed, episode reward and length, speed at gates, learning rate,
+    and every ``reward/<component>`` on one full-width panel. Curriculum stage
+    changes (``curriculum/stage``) are dashed vertical lines on every panel.
+    """
+    path = _check_image_path(path, (".png",), "plot")
+    scalars = read_scalars(run_dir)
+    if not scalars:
+        raise IcarusUserError(
+            f"{run_dir}: the event files hold no scalars yet (has training logged anything?)"
+        )
+    panels = _panel_tags(scalars)
+    if not panels:
+        raise IcarusUserError(f"{run_dir}: no scalar with a finite value to plot")
+    plt = _pyplot()
+
+    wide = [p for p in panels if p[0] == WIDE_PANEL]
+    small = [p for p in panels if p[0] != WIDE_PANEL]
+    ncols = 2 if len(small) > 1 else 1
+    rows_small = math.ceil(len(small) / ncols)
+    nrows = rows_small + len(wide)
+    fig = plt.figure(figsize=(12.0, 3.0 * nrows + 0.7), dpi=dpi, layout="constrained")
+    grid = fig.add_gridspec(nrows, ncols)
+    stages = _stage_changes(scalars)
+    for k, (title, tags, ylabel) in enumerate(small):
+        ax = fig.add_subplot(grid[k // ncols, k % ncols])
+        _draw_panel(ax, scalars, title, tags, ylabel, stages, smoothing)
+    for k, (title, tags, ylabel) in enumerate(wide):
+        ax = fig.add_subplot(grid[rows_small + k, :])
+        _draw_panel(ax, scalars, title, tags, ylabel, stages, smoothing, legend_outside=True)
+    last = max(int(s[-1]) for s, _ in scalars.values() if len(s))
+    name = Path(run_dir).resolve().name
+    stage_note = f", {len(stages)} curriculum stage change(s)" if stages else ""
+    fig.suptitle(f"learning curves: {name} ({last:,} steps{stage_note})", fontsize=11)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
