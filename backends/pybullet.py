@@ -156,11 +156,15 @@ class PybulletRaceEnv(DroneRacingEnv):
         """Fetch every drone's pose and velocity from the engine (if not already fresh)."""
         if self._fresh:
             return
-        pos, quat, vel, omega = self._pos, self._quat_xyzw, self._vel, self._omega_world
-        get_pose, get_velocity = self._get_pose, self._get_velocity
-        for i, body in enumerate(self._bodies):
-            pos[i], quat[i] = get_pose(body)
-            vel[i], omega[i] = get_velocity(body)
+        get_pose, get_velocity, bodies = self._get_pose, self._get_velocity, self._bodies
+        # One list of tuples per quantity, then one array conversion each: several times
+        # faster than assigning tuples into array rows drone by drone.
+        poses = [get_pose(body) for body in bodies]
+        velocities = [get_velocity(body) for body in bodies]
+        self._pos[:] = [p for p, _ in poses]
+        self._quat_xyzw[:] = [q for _, q in poses]
+        self._vel[:] = [v for v, _ in velocities]
+        self._omega_world[:] = [w for _, w in velocities]
         self._fresh = True
 
     def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:

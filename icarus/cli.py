@@ -366,6 +366,47 @@ def check_backend(
         raise typer.Exit(1)
 
 
+@app.command()
+def bench(
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Write the scaling plot (PNG).")] = None,
+    backend: Annotated[
+        list[str] | None, typer.Option(help="Backend to measure (repeatable; default: all).")
+    ] = None,
+    num_envs: Annotated[
+        list[int] | None, typer.Option(help="Drone counts (repeatable; default 1 16 64 256).")
+    ] = None,
+    sb3: Annotated[bool, typer.Option(help="Also time SB3 PPO end to end.")] = True,
+    repeats: Annotated[int, typer.Option(min=1, max=50, help="Timed repeats (median).")] = 3,
+    min_time: Annotated[
+        float, typer.Option(min=0.01, max=60, help="Seconds per timed repeat.")
+    ] = 0.3,
+) -> None:
+    """Env-steps/s of every backend, batched and per-env, and of SB3 PPO on top."""
+    from .bench import NUM_ENVS, plot_scaling, run_bench, targets
+    from .evaluation import write_report
+    from .registry import backend_names, get_backend
+
+    names = backend or backend_names()
+    for name in names:
+        get_backend(name)
+    counts = tuple(num_envs or NUM_ENVS)
+    if any(n < 1 for n in counts):
+        raise IcarusUserError(f"--num-envs must be >= 1, got {list(counts)}")
+    report = run_bench(names, counts, sb3=sb3, min_time=min_time, repeats=repeats,
+                       progress=lambda line: console.print(line, highlight=False))
+    console.print(f"peak memory {report['peak_memory_mb']:.0f} MB")
+    for what, ratio, target, met in targets(report):
+        mark = "[green]met[/green]" if met else "[red]NOT met[/red]"
+        console.print(f"{what}: {ratio:.1f}x (target {target:g}x) {mark}", highlight=False)
+    if json_out is not None:
+        write_report(report, json_out)
+        console.print(f"figures written to {json_out}")
+    if plot is not None:
+        plot_scaling(report, plot)
+        console.print(f"scaling plot written to {plot}")
+
+
 def _fmt(value: Any, unit: str = "") -> str:
     if value is None:
         return "-"

@@ -65,20 +65,34 @@ class DroneState:
         )
 
 
+def _rotmat_map() -> tuple[np.ndarray, np.ndarray]:
+    """Constant (16, 9) map and offset: R.flat = offset + (2 q_i q_j).flat @ map."""
+    w, x, y, z = range(4)
+    terms = {  # entry of R -> [(sign, i, j)] over products 2 q_i q_j
+        0: [(-1, y, y), (-1, z, z)], 1: [(1, x, y), (-1, w, z)], 2: [(1, x, z), (1, w, y)],
+        3: [(1, x, y), (1, w, z)], 4: [(-1, x, x), (-1, z, z)], 5: [(1, y, z), (-1, w, x)],
+        6: [(1, x, z), (-1, w, y)], 7: [(1, y, z), (1, w, x)], 8: [(-1, x, x), (-1, y, y)],
+    }
+    linear = np.zeros((16, 9))
+    for entry, products in terms.items():
+        for sign, i, j in products:
+            linear[4 * i + j, entry] += sign
+    offset = np.array([1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0])
+    return linear, offset
+
+
+_ROTMAT_LINEAR, _ROTMAT_OFFSET = _rotmat_map()
+
+
 def quat_to_rotmat(q: np.ndarray) -> np.ndarray:
-    """(N, 4) scalar-first unit quaternions -> (N, 3, 3) body-to-world rotations."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    r = np.empty((q.shape[0], 3, 3))
-    r[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    r[:, 0, 1] = 2 * (x * y - w * z)
-    r[:, 0, 2] = 2 * (x * z + w * y)
-    r[:, 1, 0] = 2 * (x * y + w * z)
-    r[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    r[:, 1, 2] = 2 * (y * z - w * x)
-    r[:, 2, 0] = 2 * (x * z - w * y)
-    r[:, 2, 1] = 2 * (y * z + w * x)
-    r[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
+    """(N, 4) scalar-first unit quaternions -> (N, 3, 3) body-to-world rotations.
+
+    Every entry of R is 1 or 0 plus a signed sum of products 2 q_i q_j, so the
+    whole batch is one outer product and one small matrix product (a few numpy
+    calls whatever N is: this runs at every physics substep).
+    """
+    products = (q[:, :, None] * (2.0 * q)[:, None, :]).reshape(-1, 16)
+    return (products @ _ROTMAT_LINEAR + _ROTMAT_OFFSET).reshape(-1, 3, 3)
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:

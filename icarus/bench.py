@@ -1,0 +1,305 @@
+"""Throughput benchmarks behind `icarus bench`.
+
+Each figure is env-steps per second (one env-step = one control period of
+one drone), warm-up excluded, the median of several timed repeats. Modes:
+
+- ``batched``: one env instance flying ``num_envs`` drones (the design);
+- ``per_env``: ``num_envs`` single-drone instances of the same backend,
+  stepped one after the other in Python (what a per-env simulator costs).
+
+The SB3 figure is PPO end to end (rollouts and updates) on the MuJoCo env
+and on a null env with the same spaces that costs nothing, with the
+training defaults; their ratio is the share of the learner's time the env
+leaves it.
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from .observation import OBS_DIM
+
+NUM_ENVS = (1, 16, 64, 256)
+RATES = ((500, 50), (240, 30))  # (physics_hz, control_hz): defaults, gym-pybullet-drones'
+
+
+def _machine() -> dict[str, Any]:
+    import os
+
+    import mujoco
+    import stable_baselines3
+    import torch
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "mujoco": mujoco.__version__,
+        "gymnasium": gym.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+def _timed_rate(step_block: Callable[[], int], min_time: float, repeats: int) -> float:
+    """Median env-steps/s of ``repeats`` timings, each at least ``min_time`` seconds."""
+    step_block()  # warm-up
+    rates = []
+    for _ in range(repeats):
+        steps, start = 0, time.perf_counter()
+        while True:
+            steps += step_block()
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time:
+                break
+        rates.append(steps / elapsed)
+    return statistics.median(rates)
+
+
+def _hover_like_actions(env, rng: np.random.Generator) -> np.ndarray:
+    """Near-hover commands with small random rates: long episodes, like a flying policy."""
+    actions = np.zeros((env.num_envs, 4), dtype=np.float32)
+    actions[:, 0] = env.drone.hover_action
+    actions += rng.uniform(-0.05, 0.05, actions.shape).astype(np.float32)
+    return actions
+
+
+def bench_stepping(backend: str, num_envs: int, mode: str, physics_hz: int, control_hz: int,
+                   min_time: float = 0.3, repeats: int = 3, block: int = 20) -> float:
+    from . import make_env
+
+    overrides = {"physics_hz": physics_hz, "control_hz": control_hz}
+    rng = np.random.default_rng(0)
+    if mode == "batched":
+        env = make_env(backend, "circle-8", num_envs=num_envs, seed=0, **overrides)
+        env.reset(seed=0)
+        actions = _hover_like_actions(env, rng)
+
+        def step_block() -> int:
+            for _ in range(block):
+                env.step(actions)
+            return block * num_envs
+
+        try:
+            return _timed_rate(step_block, min_time, repeats)
+        finally:
+            env.close()
+    envs = [make_env(backend, "circle-8", num_envs=1, seed=i, **overrides)
+            for i in range(num_envs)]
+    for env in envs:
+        env.reset()
+    actions = _hover_like_actions(envs[0], rng)
+    per_block = max(1, block // max(1, num_envs // 16))
+
+    def step_block() -> int:
+        for _ in range(per_block):
+            for env in envs:
+                env.step(actions)
+        return per_block * num_envs
+
+    try:
+        return _timed_rate(step_block, min_time, repeats)
+    finally:
+        for env in envs:
+            env.close()
+
+
+class NullVecEnv(VecEnv):
+    """An SB3 VecEnv with the racing spaces whose step costs nothing."""
+
+    def __init__(self, num_envs: int) -> None:
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        super().__init__(num_envs, obs_space, act_space)
+        self._obs = np.zeros((num_envs, OBS_DIM), np.float32)
+        self._reward = np.zeros(num_envs, np.float32)
+        self._done = np.zeros(num_envs, bool)
+        self._infos = [{} for _ in range(num_envs)]
+
+    def reset(self):
+        return self._obs
+
+    def step_async(self, actions):
+        pass
+
+    def step_wait(self):
+        return self._obs, self._reward, self._done, self._infos
+
+    def close(self):
+        pass
+
+    def get_attr(self, attr_name, indices=None):
+        return [None] * self.num_envs
+
+    def set_attr(self, attr_name, value, indices=None):
+        pass
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        return [None] * self.num_envs
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * self.num_envs
+
+
+def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> dict[str, Any]:
+    """PPO env-steps/s on ``backend`` and on the null env, training defaults."""
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from . import make_env
+    from .config import TrainConfig
+    from .policies.sb3 import RaceVecEnv, build_ppo
+
+    train = TrainConfig()
+    if train.torch_threads:
+        torch.set_num_threads(train.torch_threads)
+    steps = train.n_steps * train.num_envs * rollouts
+
+    def rate(venv) -> float:
+        venv = VecNormalize(venv, norm_obs=train.normalize_obs, norm_reward=False)
+        model = build_ppo(venv, train)
+        model.learn(train.n_steps * train.num_envs)  # warm-up
+        rates = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            model.learn(steps, reset_num_timesteps=False)
+            rates.append(steps / (time.perf_counter() - start))
+        venv.close()
+        return statistics.median(rates)
+
+    env_rate = rate(RaceVecEnv(make_env(backend, "circle-8", num_envs=train.num_envs, seed=0,
+                                        random_start_gate=True)))
+    null_rate = rate(NullVecEnv(train.num_envs))
+    return {
+        "backend": backend,
+        "num_envs": train.num_envs,
+        "n_steps": train.n_steps,
+        "batch_size": train.batch_size,
+        "n_epochs": train.n_epochs,
+        "torch_threads": torch.get_num_threads(),
+        "env_steps_per_s": env_rate,
+        "null_env_steps_per_s": null_rate,
+        "ratio": env_rate / null_rate,
+    }
+
+
+def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
+              rates: tuple[tuple[int, int], ...] = RATES, sb3: bool = True,
+              min_time: float = 0.3, repeats: int = 3,
+              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """All stepping figures for ``backends``, then the SB3 figure; the JSON of `icarus bench`."""
+    results = []
+    for backend in backends:
+        for physics_hz, control_hz in rates:
+            for n in num_envs:
+                for mode in ("batched", "per_env"):
+                    value = bench_stepping(backend, n, mode, physics_hz, control_hz,
+                                           min_time=min_time, repeats=repeats)
+                    row = {"backend": backend, "num_envs": n, "mode": mode,
+                           "physics_hz": physics_hz, "control_hz": control_hz,
+                           "env_steps_per_s": value}
+                    results.append(row)
+                    if progress:
+                        progress(f"{backend:<9} {mode:<8} n={n:<4} {physics_hz}/{control_hz} Hz: "
+                                 f"{value:>9,.0f} env-steps/s")
+    report: dict[str, Any] = {"machine": _machine(), "results": results}
+    if sb3:
+        report["sb3"] = bench_sb3(repeats=repeats)
+        if progress:
+            s = report["sb3"]
+            progress(f"sb3 ppo   {s['backend']} {s['env_steps_per_s']:,.0f} env-steps/s, null env "
+                     f"{s['null_env_steps_per_s']:,.0f} ({100 * s['ratio']:.0f} %)")
+    report["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return report
+
+
+def find(report: dict[str, Any], backend: str, num_envs: int, mode: str,
+         physics_hz: int, control_hz: int) -> float | None:
+    for row in report["results"]:
+        if (row["backend"], row["num_envs"], row["mode"], row["physics_hz"],
+                row["control_hz"]) == (backend, num_envs, mode, physics_hz, control_hz):
+            return row["env_steps_per_s"]
+    return None
+
+
+GYM_PYBULLET_DRONES_HOVER = 1400.0  # env-steps/s, HoverAviary measured on this machine
+
+
+def targets(report: dict[str, Any]) -> list[tuple[str, float | None, float, bool]]:
+    """(what, measured ratio, target ratio, met) for the issue's targets."""
+    out = []
+    mj = find(report, "mujoco", 256, "batched", 240, 30)
+    mj_loop = find(report, "mujoco", 256, "per_env", 240, 30)
+    pb = find(report, "pybullet", 64, "batched", 240, 30)
+    if mj is not None:
+        r = mj / GYM_PYBULLET_DRONES_HOVER
+        out.append(("mujoco 256 envs vs gym-pybullet-drones (1,400/s)", r, 20.0, r >= 20.0))
+    if mj is not None and mj_loop:
+        r = mj / mj_loop
+        out.append(("mujoco 256 envs batched vs per-env loop", r, 10.0, r >= 10.0))
+    if pb is not None:
+        r = pb / GYM_PYBULLET_DRONES_HOVER
+        out.append(("pybullet 64 envs vs gym-pybullet-drones (1,400/s)", r, 5.0, r >= 5.0))
+    if "sb3" in report:
+        r = report["sb3"]["ratio"]
+        out.append(("sb3 ppo on mujoco env vs null env", r, 0.8, r >= 0.8))
+    return out
+
+
+def plot_scaling(report: dict[str, Any], path) -> None:
+    """Time per env-step against num_envs, per backend and mode, both rate settings."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rates = sorted({(r["physics_hz"], r["control_hz"]) for r in report["results"]}, reverse=True)
+    fig, axes = plt.subplots(1, len(rates), figsize=(5.5 * len(rates), 4.2), squeeze=False)
+    for ax, (physics_hz, control_hz) in zip(axes[0], rates, strict=True):
+        for backend in sorted({r["backend"] for r in report["results"]}):
+            for mode, style in (("batched", "-o"), ("per_env", "--s")):
+                rows = sorted(
+                    (r for r in report["results"]
+                     if (r["backend"], r["mode"], r["physics_hz"], r["control_hz"])
+                     == (backend, mode, physics_hz, control_hz)),
+                    key=lambda r: r["num_envs"],
+                )
+                if rows:
+                    ax.plot([r["num_envs"] for r in rows],
+                            [1e6 / r["env_steps_per_s"] for r in rows], style,
+                            label=f"{backend} {mode.replace('_', '-')}")
+        ax.axhline(1e6 / GYM_PYBULLET_DRONES_HOVER, color="grey", lw=0.8, ls=":",
+                   label="gym-pybullet-drones HoverAviary")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("num_envs (drones)")
+        ax.set_ylabel("time per env-step (us)")
+        ax.set_title(f"{physics_hz} Hz physics / {control_hz} Hz control")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"ICARUS stepping cost, {report['machine']['cpu']}, "
+                 f"{report['machine']['cores']} cores", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

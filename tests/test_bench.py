@@ -1,0 +1,35 @@
+"""`icarus bench` runs and writes JSON of the documented shape (no speed floor here)."""
+
+import json
+
+from typer.testing import CliRunner
+
+from icarus.cli import app
+
+
+def test_bench_writes_valid_json(tmp_path):
+    out, png = tmp_path / "bench.json", tmp_path / "scaling.png"
+    result = CliRunner().invoke(app, [
+        "bench", "--backend", "mujoco", "--num-envs", "1", "--num-envs", "4", "--no-sb3",
+        "--repeats", "1", "--min-time", "0.01", "--json", str(out), "--plot", str(png)])
+    assert result.exit_code == 0, result.stdout
+    report = json.loads(out.read_text())
+    assert {"cpu", "cores", "python"} <= set(report["machine"])
+    rows = report["results"]
+    assert len(rows) == 2 * 2 * 2  # num_envs x modes x rate settings
+    for row in rows:
+        assert set(row) == {"backend", "num_envs", "mode", "physics_hz", "control_hz",
+                            "env_steps_per_s"}
+        assert row["mode"] in ("batched", "per_env") and row["env_steps_per_s"] > 0
+    assert {(r["physics_hz"], r["control_hz"]) for r in rows} == {(500, 50), (240, 30)}
+    assert png.stat().st_size > 10_000
+
+
+def test_bench_sb3_part_shape():
+    from icarus.bench import NullVecEnv
+
+    env = NullVecEnv(8)
+    obs = env.reset()
+    assert obs.shape == (8, 39)
+    env.step_async(None)
+    assert env.step_wait()[0].shape == (8, 39)
