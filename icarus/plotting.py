@@ -108,8 +108,22 @@ def _view_limits(track: Track, paths: list[np.ndarray]) -> tuple[np.ndarray, np.
 # --- drawing --------------------------------------------------------------------------
 
 
+def _draw_hover_target(ax: Axes, track: Track, axes_ij: tuple[int, int]) -> bool:
+    """A hover track's gate is a target point, not an obstacle: a star. False otherwise."""
+    if track.task != "hover":
+        return False
+    c = track.gates[0].position
+    ax.plot(c[axes_ij[0]], c[axes_ij[1]], marker="*", color="crimson", ms=14, mec="black",
+            mew=0.5, zorder=6, ls="none")
+    ax.annotate("target", (c[axes_ij[0]], c[axes_ij[1]]), xytext=(8, 6),
+                textcoords="offset points", fontsize=8, color="crimson", zorder=6)
+    return True
+
+
 def _draw_gates_top(ax: Axes, track: Track, label: bool = True) -> None:
     """Each gate as seen from above: its opening, its frame band, an arrow along its normal."""
+    if _draw_hover_target(ax, track, (0, 1)):
+        return
     for i, g in enumerate(track.gates):
         c = np.asarray(g.position)
         normal, lateral = _gate_axes(g.yaw)
@@ -135,6 +149,8 @@ def _draw_gates_side(ax: Axes, track: Track, label: bool = True) -> None:
     """Each gate projected onto the x-z plane: the frame band and the opening inside it."""
     from matplotlib.patches import Rectangle
 
+    if _draw_hover_target(ax, track, (0, 2)):
+        return
     for g in track.gates:
         c = np.asarray(g.position)
         normal, lateral = _gate_axes(g.yaw)
@@ -261,7 +277,7 @@ def plot_laps(
                 if not r.success and r.crash_cause == "none" and len(p)]
     missed = Counter(m for r in results if (m := _missed_gate(r, track.num_gates)) is not None
                      ) if track.task == "race" else Counter()
-    n_legend = 3 + len(counts) + bool(timeouts) + bool(missed)
+    n_legend = (2 if track.task == "hover" else 3) + len(counts) + bool(timeouts) + bool(missed)
     legend_cols = min(n_legend, 6)
     legend_rows = math.ceil(n_legend / legend_cols)
 
@@ -316,8 +332,12 @@ def plot_laps(
     if missed:
         legend.append(Line2D([], [], marker="o", mfc="none", mec="red", ls="none",
                              label=f"missed gate ({sum(missed.values())} episodes)"))
-    legend.append(Line2D([], [], color=GATE_COLOR, lw=4, label="gate frame"))
-    legend.append(Line2D([], [], color=OPENING_COLOR, lw=1.5, label="gate opening"))
+    if track.task == "hover":
+        legend.append(Line2D([], [], marker="*", color="crimson", mec="black", mew=0.5, ms=10,
+                             ls="none", label="hover target"))
+    else:
+        legend.append(Line2D([], [], color=GATE_COLOR, lw=4, label="gate frame"))
+        legend.append(Line2D([], [], color=OPENING_COLOR, lw=1.5, label="gate opening"))
 
     assert len(legend) == n_legend
     box = side.get_position()

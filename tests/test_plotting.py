@@ -74,6 +74,16 @@ def test_lap_plot_marks_crashes_missed_gates_and_timeouts(tmp_path, flown):
         plot_laps(track, results, report, tmp_path / "laps.jpg")
 
 
+def test_lap_plot_of_a_hover_track(tmp_path):
+    track = get_track("hover")
+    z = np.linspace(0.5, 1.5, 100)
+    path = np.stack([0.02 * np.sin(5 * z), np.zeros_like(z), z], axis=1).tolist()
+    hovered = [EpisodeResult(0, 1, True, "none", None, 20.0, [], 5.0, 0, path=path)]
+    out = plot_laps(track, hovered, summarize(hovered, {"track": "hover"}),
+                    tmp_path / "hover.png")
+    _check_image(out, "PNG", width=1000)
+
+
 def test_animation_of_one_episode(tmp_path, flown):
     track, results, report = flown
     out = animate_episode(track, results[0], report, tmp_path / "flight.gif")
