@@ -311,7 +311,23 @@ class DroneRacingEnv(VectorEnv):
         self._needs_reset = True
 
     def _set_track_arrays(self) -> None:
+        self._check_start_clearance()
         self.track_arrays = self.track.arrays()
+
+    def _check_start_clearance(self) -> None:
+        """Start noise must not put a drone on the ground before it has flown."""
+        cfg, track = self.config, self.track
+        heights = [("start_position", track.start_position[2])]
+        if cfg.random_start_gate:
+            heights += [(f"gates[{i}]", g.position[2]) for i, g in enumerate(track.gates)]
+        name, lowest = min(heights, key=lambda item: item[1])
+        floor = self.drone.collision_radius
+        if lowest - cfg.start_position_noise <= floor:
+            raise IcarusUserError(
+                f"start_position_noise = {cfg.start_position_noise} m can start a drone below "
+                f"{floor} m (the ground crash height) on track {track.name!r} ({name} is at "
+                f"z = {lowest:.2f} m); use a noise below {lowest - floor:.2f} m"
+            )
 
     def _start_states(self, ids: np.ndarray) -> tuple[DroneState, np.ndarray]:
         """Start states for envs ``ids`` and the course index each starts at."""

@@ -82,6 +82,7 @@ def _run_round(
     paths: list[list[list[float]]] = [[] for _ in range(n)]
     out: list[EpisodeResult | None] = [None] * n
     course_length = env.track_arrays.course_length
+    hover = env.track_arrays.hover
     if record_paths:
         for i in range(n):
             paths[i].append(obs[i, 0:3].astype(float).tolist())
@@ -101,7 +102,8 @@ def _run_round(
         for i in np.flatnonzero(done):
             lap = float(info["lap_time"][i])
             out[i] = EpisodeResult(
-                gates_passed=int(info["gates_passed"][i]),
+                # a hover episode has one "gate": the target, reached when it succeeds
+                gates_passed=int(info["success"][i]) if hover else int(info["gates_passed"][i]),
                 gates_to_pass=int(course_length - info["start_gate"][i]),
                 success=bool(info["success"][i]),
                 crash_cause=str(info["crash_cause"][i]),

@@ -157,3 +157,22 @@ def test_crazyflie_preset_flies_the_same_env():
     env = icarus.make_env("mujoco", "straight-3", num_envs=2, seed=0, drone="crazyflie")
     info = first_episodes(env, ScriptedPilot(env.drone))
     assert info["success"].all(), info["crash_cause"]
+
+
+def test_start_noise_that_reaches_the_ground_is_rejected():
+    with pytest.raises(IcarusUserError, match="start_position_noise = 1.5 m"):
+        icarus.make_env("mujoco", "straight-3", start_position_noise=1.5)
+    # hover starts at 0.5 m: 0.3 m of noise would reach the 0.15 m crash height
+    with pytest.raises(IcarusUserError, match="below 0.35 m"):
+        icarus.make_env("mujoco", "hover", start_position_noise=0.4)
+
+
+def test_hover_success_counts_as_the_target_reached():
+    from icarus.evaluation import evaluate, summarize
+
+    results = evaluate(lambda n: icarus.make_env("mujoco", "hover", num_envs=n, seed=0,
+                                                 episode_time=4.0),
+                       lambda env: ScriptedPilot(env.drone, hover=True), episodes=3)
+    report = summarize(results, {})
+    assert report["metrics"]["success_rate_pct"] == 100.0
+    assert report["metrics"]["gates_completed_pct"] == 100.0
