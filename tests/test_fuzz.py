@@ -1,0 +1,59 @@
+"""Fuzz every registered backend with random, extreme and adversarial actions.
+
+At least 100,000 env-steps in total: no exception, no non-finite observation
+or reward, every episode that ends does so with a known cause and a clean
+reset (the next observation is a start state).
+"""
+
+import numpy as np
+import pytest
+
+import icarus
+from icarus.race import CRASH_CAUSES
+from icarus.registry import backend_names
+
+TOTAL_ENV_STEPS = 100_000
+NUM_ENVS = 64
+
+
+def adversarial(step: int, rng: np.random.Generator, n: int) -> np.ndarray:
+    """Cycle through the kinds of actions a broken or hostile policy produces."""
+    kind = step % 5
+    if kind == 0:  # uniform noise
+        return rng.uniform(-1, 1, (n, 4))
+    if kind == 1:  # bang-bang on every channel
+        return rng.choice([-1.0, 1.0], (n, 4))
+    if kind == 2:  # far out of range (clipped by the env)
+        return rng.choice([-1e9, 1e9, 0.0], (n, 4))
+    if kind == 3:  # full thrust and full rates on all axes: the fastest spin-up
+        return np.ones((n, 4))
+    # thrust off, alternate the rate sign every step: maximal torque reversals
+    a = np.full((n, 4), -1.0)
+    a[:, 1:] = (-1.0) ** (step // 5)
+    return a
+
+
+@pytest.mark.parametrize("backend", backend_names())
+def test_fuzz_backend(backend):
+    per_backend = TOTAL_ENV_STEPS // len(backend_names())
+    env = icarus.make_env(backend, "circle-8", num_envs=NUM_ENVS, seed=0,
+                          random_start_gate=True, start_position_noise=0.5,
+                          start_yaw_noise=3.0)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    steps = per_backend // NUM_ENVS + 1
+    ended = 0
+    for step in range(steps):
+        obs, reward, term, trunc, info = env.step(adversarial(step, rng, NUM_ENVS))
+        assert np.isfinite(obs).all(), f"non-finite observation at step {step}"
+        assert np.isfinite(reward).all(), f"non-finite reward at step {step}"
+        for part in info["reward_components"].values():
+            assert np.isfinite(part).all()
+        done = term | trunc
+        if done.any():
+            ended += int(done.sum())
+            assert set(info["crash_cause"][done]) <= set(CRASH_CAUSES)
+            assert np.isfinite(info["final_obs"][done]).all()
+            assert (obs[done, 37] == 0.0).all()  # the next episode starts at time 0
+    assert steps * NUM_ENVS >= per_backend
+    assert ended > 0
