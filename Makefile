@@ -15,8 +15,13 @@ $(BIN)/icarus: pyproject.toml
 
 setup: $(BIN)/icarus
 
+# The main job: train a PPO pilot briefly (~1 minute on 2 cores) on MuJoCo, evaluate it,
+# then fly the shipped pretrained pilot (trained the same way for ~2.5 minutes).
 demo: setup
-	$(BIN)/icarus eval --policy scripted --backend mujoco --track straight-3 --episodes 10 --seed 0 --json out/eval-straight-3.json
+	rm -rf out/demo-run
+	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 300000 --seed 0 --out out/demo-run --eval-episodes 20
+	$(BIN)/icarus eval --policy out/demo-run --backend mujoco --track straight-3 --episodes 20 --seed 0 --json out/eval-demo-run.json
+	$(BIN)/icarus eval --policy pretrained --backend mujoco --track straight-3 --episodes 100 --seed 0 --json out/eval-pretrained.json
 
 test: setup
 	$(BIN)/ruff check .
