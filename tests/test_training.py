@@ -187,3 +187,19 @@ def test_vec_env_adapter_infos() -> None:
             assert total == pytest.approx(info["episode"]["r"], rel=1e-4, abs=1e-4)
     assert done_seen
     venv.close()
+
+
+@pytest.mark.parametrize("name", ["hover", "straight3", "circle8", "curriculum"])
+def test_recipe_configs_validate(name: str, monkeypatch) -> None:
+    from icarus.track import get_track
+
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)  # track paths in configs/ are relative to the repository root
+    config = load_run_config(root / "configs" / f"{name}.toml")
+    get_track(config.train.track)
+    if name == "hover":
+        assert config.env.reward.alive > 0
+    if name == "circle8":
+        assert config.env.random_start_gate and config.env.episode_time == 8.0
+    if name == "curriculum":
+        assert config.curriculum.enabled and config.curriculum.stages == [3, 5, 10]
