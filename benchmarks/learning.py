@@ -83,10 +83,12 @@ def main() -> None:
     parser.add_argument("--eval-seeds", type=int, nargs="+", default=[100, 200])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--eval-only", action="store_true",
+                        help="Evaluate and plot the finished run in --out (no training).")
     args = parser.parse_args()
 
     from icarus.config import load_run_config
-    from icarus.training import evaluate_run, train
+    from icarus.training import evaluate_run, load_resume_config, train
 
     config_file, steps = BENCHMARKS[args.name]
     steps = args.steps or steps
@@ -96,7 +98,11 @@ def main() -> None:
     command = (f"python benchmarks/learning.py {args.name} --seed {args.seed} --steps {steps}"
                f" --backend {args.backend}")
     t0 = time.time()
-    run = train(config, out, quiet=False)
+    if args.eval_only:  # a finished run: resume finds final/ and trains 0 more steps
+        config = load_resume_config(out, None, eval_episodes=0)
+        run = train(config, out, resume=True, quiet=True)
+    else:
+        run = train(config, out, quiet=False)
     train_wall = time.time() - t0
     evals = {}
     for seed in args.eval_seeds:
@@ -114,7 +120,7 @@ def main() -> None:
         "seed": args.seed,
         "steps": int(run.model.num_timesteps),
         "train_wall_time_s": round(run.wall_time, 1),
-        "total_wall_time_s": round(train_wall, 1),
+        "total_wall_time_s": None if args.eval_only else round(train_wall, 1),
         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} CPUs",
         "curriculum": run.curriculum.state_dict() if run.curriculum else None,
         "eval_episodes": args.episodes,

@@ -211,12 +211,16 @@ class Run:
                  and (p / "state.json").is_file()]
         return sorted(found, key=lambda p: int(p.name.removeprefix(CHECKPOINT_PREFIX)))
 
+    def track_spec(self) -> str:
+        """The track being trained on, as given (a name or a TOML path, not the track's name)."""
+        return self.curriculum.track if self.curriculum else self.config.train.track
+
     def _state(self) -> dict[str, Any]:
         return {
             "num_timesteps": int(self.model.num_timesteps),
             "wall_time": self.wall_time + (time.time() - self._learn_t0
                                            if getattr(self, "_learn_t0", None) else 0.0),
-            "track": self.venv.env_method("track_name")[0],
+            "track": self.track_spec(),
             "curriculum": self.curriculum.state_dict() if self.curriculum else None,
         }
 
@@ -259,6 +263,7 @@ class Run:
         c = self.config
         return {
             "trained_on": self.venv.env_method("track_name")[0],
+            "track": self.track_spec(),
             "backend": c.train.backend,
             "steps": int(self.model.num_timesteps),
             "seed": c.train.seed,
@@ -365,7 +370,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
             _check_recipe(config, stage_track)
     else:
         curriculum = None
-        track = state.get("track", t.track)
+        track = t.track
     _check_recipe(config, track)
     run.curriculum = curriculum
 
@@ -415,7 +420,7 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     from .policies.sb3 import NumpyPilot
 
     c = run.config
-    track = run.venv.env_method("track_name")[0]
+    track = run.track_spec()
     pilot_path = run.out / "pilot.npz"
     results = evaluate(
         lambda n: make_env(c.train.backend, track, num_envs=n, seed=seed, config=c.env),

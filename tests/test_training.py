@@ -203,3 +203,18 @@ def test_recipe_configs_validate(name: str, monkeypatch) -> None:
         assert config.env.random_start_gate and config.env.episode_time == 8.0
     if name == "curriculum":
         assert config.curriculum.enabled and config.curriculum.stages == [3, 5, 10]
+
+
+def test_train_and_resume_on_a_track_file(tmp_path: Path) -> None:
+    from icarus.track import get_track
+
+    track = tmp_path / "my-track.toml"
+    track.write_text(get_track("straight-3").model_copy(update={"name": "mine"}).to_toml())
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY.replace("enabled = true", "enabled = false"))
+    out = tmp_path / "run"
+    _invoke("train", "--steps", "600", "--out", str(out), "--config", str(config),
+            "--track", str(track), "--quiet")
+    assert json.loads((out / "eval.json").read_text())["track"] == str(track)
+    _invoke("train", "--resume", str(out), "--steps", "1200", "--quiet")
+    assert json.loads((out / "final" / "state.json").read_text())["track"] == str(track)
