@@ -5,8 +5,9 @@
     python benchmarks/learning.py circle8      # >= 3.7 gates per 8 s episode
     python benchmarks/learning.py curriculum   # 3 -> 5 -> 10 gates at >= 80 %
 
-Each writes runs/bench-NAME/ (the run), docs/img/learning-NAME.png (the curve)
-and benchmarks/results/NAME.json (command, seed, steps, wall time, figures).
+Each writes runs/bench-NAME-seedS/ (the run), docs/img/learning-NAME.png (the
+curve) and benchmarks/results/NAME.json (command, seed, steps, wall time, figures);
+training seeds other than 0 add -seedS to both names.
 Figures go into docs/results.md by hand, with the command that made them.
 These are not tests: run them on purpose (they take minutes).
 """
@@ -111,7 +112,9 @@ def main() -> None:
         m = report["metrics"]
         print(f"eval seed {seed}: success {m['success_rate_pct']:.1f} %, gates/episode "
               f"{m['avg_gates_passed']:.2f}, crash {m['crash_rate_pct']:.1f} %")
-    plot_curve(out / "tb" / "progress.csv", ROOT / "docs" / "img" / f"learning-{args.name}.png",
+    suffix = "" if args.seed == 0 else f"-seed{args.seed}"
+    plot_curve(out / "tb" / "progress.csv",
+               ROOT / "docs" / "img" / f"learning-{args.name}{suffix}.png",
                f"{args.name}: {config.train.track}, seed {args.seed}, {args.backend}")
     result = {
         "benchmark": args.name,
@@ -126,7 +129,7 @@ def main() -> None:
         "eval_episodes": args.episodes,
         "eval": evals,
     }
-    path = ROOT / "benchmarks" / "results" / f"{args.name}.json"
+    path = ROOT / "benchmarks" / "results" / f"{args.name}{suffix}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2, default=str) + "\n")
     print(f"written {path}")
