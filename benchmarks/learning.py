@@ -27,6 +27,7 @@ BENCHMARKS = {
     "hover": ("configs/hover.toml", 600_000),
     "straight3": ("configs/straight3.toml", 1_000_000),
     "circle8": ("configs/circle8.toml", 5_000_000),
+    "circle8-1lap": ("configs/circle8-1lap.toml", 5_000_000),
     "curriculum": ("configs/curriculum.toml", 6_000_000),
 }
 
@@ -93,7 +94,8 @@ def main() -> None:
 
     config_file, steps = BENCHMARKS[args.name]
     steps = args.steps or steps
-    out = args.out or ROOT / "runs" / f"bench-{args.name}-seed{args.seed}"
+    backend = "" if args.backend == "mujoco" else f"-{args.backend}"
+    out = args.out or ROOT / "runs" / f"bench-{args.name}{backend}-seed{args.seed}"
     config = load_run_config(ROOT / config_file, steps=steps, seed=args.seed,
                              backend=args.backend, eval_episodes=0)
     command = (f"python benchmarks/learning.py {args.name} --seed {args.seed} --steps {steps}"
@@ -112,7 +114,7 @@ def main() -> None:
         m = report["metrics"]
         print(f"eval seed {seed}: success {m['success_rate_pct']:.1f} %, gates/episode "
               f"{m['avg_gates_passed']:.2f}, crash {m['crash_rate_pct']:.1f} %")
-    suffix = "" if args.seed == 0 else f"-seed{args.seed}"
+    suffix = backend + ("" if args.seed == 0 else f"-seed{args.seed}")
     plot_curve(out / "tb" / "progress.csv",
                ROOT / "docs" / "img" / f"learning-{args.name}{suffix}.png",
                f"{args.name}: {config.train.track}, seed {args.seed}, {args.backend}")
