@@ -375,7 +375,6 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     run.curriculum = curriculum
 
     venv = _make_venv(config, track)
-    venv.seed(t.seed + (int(state.get("num_timesteps", 0)) if resume else 0))
     if checkpoint is not None and (checkpoint / "vecnormalize.pkl").is_file():
         venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
         venv.training = True
@@ -386,6 +385,9 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
 
     if checkpoint is not None:
         model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu")
+        # load() re-seeds torch and the env with the run's seed; continue with fresh streams
+        # instead of replaying the first rollout's noise.
+        model.set_random_seed(t.seed + int(model.num_timesteps))
         install_schedule(model, t.learning_rate, t.lr_schedule,
                          curriculum.lr_factor if curriculum else 1.0)
     else:
