@@ -32,24 +32,31 @@ BENCHMARKS = {
 }
 
 
-def plot_curve(progress_csv: Path, out: Path, title: str) -> None:
-    """success rate, gates passed and episode return against steps, as one small PNG."""
-    import csv
+def read_scalars(tb_dir: Path) -> dict[str, tuple[list[float], list[float]]]:
+    """Every scalar of every TensorBoard event file in ``tb_dir`` (all sessions of a run)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    merged: dict[str, dict[int, float]] = {}
+    for events in sorted(tb_dir.glob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            merged.setdefault(tag, {}).update({e.step: e.value for e in acc.Scalars(tag)})
+    return {tag: (sorted(v), [v[k] for k in sorted(v)]) for tag, v in merged.items()}
+
+
+def plot_curve(tb_dir: Path, out: Path, title: str) -> None:
+    """success rate, gates passed and episode return against steps, as one small PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(csv.DictReader(progress_csv.open()))
+    scalars = read_scalars(tb_dir)
 
     def series(key: str):
-        xs, ys = [], []
-        for r in rows:
-            if r.get(key) not in (None, "") and r.get("time/total_timesteps"):
-                xs.append(int(r["time/total_timesteps"]) / 1e6)
-                ys.append(float(r[key]))
-        return xs, ys
+        xs, ys = scalars.get(key, ([], []))
+        return [x / 1e6 for x in xs], ys
 
     fig, axes = plt.subplots(1, 3, figsize=(10, 2.8), dpi=80)
     for ax, key, label in zip(
@@ -115,7 +122,7 @@ def main() -> None:
         print(f"eval seed {seed}: success {m['success_rate_pct']:.1f} %, gates/episode "
               f"{m['avg_gates_passed']:.2f}, crash {m['crash_rate_pct']:.1f} %")
     suffix = backend + ("" if args.seed == 0 else f"-seed{args.seed}")
-    plot_curve(out / "tb" / "progress.csv",
+    plot_curve(out / "tb",
                ROOT / "docs" / "img" / f"learning-{args.name}{suffix}.png",
                f"{args.name}: {config.train.track}, seed {args.seed}, {args.backend}")
     result = {

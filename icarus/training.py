@@ -393,6 +393,14 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     else:
         model = build_ppo(venv, t)
     run.model = model
+    # SB3's CSV writer truncates progress.csv: keep the earlier sessions' rows aside and
+    # merge them back in front when this session ends.
+    progress, previous = out / "tb" / "progress.csv", out / "tb" / "progress-previous.csv"
+    if resume and progress.is_file():
+        if previous.is_file():  # a session that died before its merge
+            _merge_csv([previous, progress], previous)
+        else:
+            progress.replace(previous)
     model.set_logger(configure(str(out / "tb"), ["tensorboard", "csv"]))
 
     metrics = RaceMetricsCallback()
@@ -405,14 +413,41 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     chain += callbacks or []
 
     remaining = t.steps - int(model.num_timesteps)
-    if remaining > 0:
-        run._learn_t0 = time.time()
-        model.learn(total_timesteps=remaining, callback=CallbackList(chain),
-                    reset_num_timesteps=not resume, progress_bar=False)
-        run.wall_time += time.time() - run._learn_t0
-        run._learn_t0 = None
+    try:
+        if remaining > 0:
+            run._learn_t0 = time.time()
+            model.learn(total_timesteps=remaining, callback=CallbackList(chain),
+                        reset_num_timesteps=not resume, progress_bar=False)
+            run.wall_time += time.time() - run._learn_t0
+            run._learn_t0 = None
+    finally:
+        model.logger.close()
+        if previous.is_file():
+            _merge_csv([previous, progress], progress)
+            previous.unlink()
     run.save_final()
     return run
+
+
+def _merge_csv(parts: list[Path], out: Path) -> None:
+    """Concatenate CSV files whose headers may differ (union of columns, first seen first)."""
+    import csv
+
+    rows: list[dict[str, str]] = []
+    header: list[str] = []
+    for part in parts:
+        if not part.is_file():
+            continue
+        with part.open(newline="") as f:
+            reader = csv.DictReader(f)
+            header += [k for k in reader.fieldnames or [] if k not in header]
+            rows += list(reader)
+    tmp = out.with_name(out.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(out)
 
 
 def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:

@@ -110,7 +110,9 @@ def test_resume_continues_step_count_and_curriculum(short_run: Path, tmp_path: P
     rows = list(csv.DictReader((run / "tb" / "progress.csv").open()))
     steps = [int(r["time/total_timesteps"]) for r in rows if r.get("time/total_timesteps")]
     assert steps == sorted(steps), "step count restarted on resume"
+    assert steps[0] < before["num_timesteps"], "the first session's rows were lost"
     assert steps[-1] == after["num_timesteps"]
+    assert not (run / "tb" / "progress-previous.csv").exists()
 
 
 def test_optimizer_and_normalization_survive_resume(short_run: Path) -> None:
