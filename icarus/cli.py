@@ -17,6 +17,7 @@ from typing import Annotated, Any
 import typer
 from pydantic import ValidationError
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from .errors import IcarusUserError
@@ -251,29 +252,29 @@ def _check_picture_options(plot: Path | None, video: Path | None, video_episode:
 
 @app.command()
 def train(
-    backend: Annotated[str | None, typer.Option(help="Physics backend [default: mujoco].")] = None,
+    backend: Annotated[str | None, typer.Option(help="Physics backend (default: mujoco).")] = None,
     track: Annotated[
-        str | None, typer.Option(help="Track name or TOML file [default: straight-3].")
+        str | None, typer.Option(help="Track name or TOML file (default: straight-3).")
     ] = None,
     steps: Annotated[
-        int | None, typer.Option(min=1, help="Total env steps to train [default: 1000000].")
+        int | None, typer.Option(min=1, help="Total env steps to train (default: 1000000).")
     ] = None,
     out: Annotated[
-        Path | None, typer.Option(help="Run directory [default: runs/<track>-seed<seed>].")
+        Path | None, typer.Option(help="Run directory (default: runs/<track>-seed<seed>).")
     ] = None,
-    seed: Annotated[int | None, typer.Option(min=0, help="Seed [default: 0].")] = None,
+    seed: Annotated[int | None, typer.Option(min=0, help="Seed (default: 0).")] = None,
     num_envs: Annotated[
-        int | None, typer.Option(min=1, help="Drones per env [default: 256].")
+        int | None, typer.Option(min=1, help="Drones per env (default: 256).")
     ] = None,
     config: Annotated[
-        Path | None, typer.Option(help="TOML file with [env], [train], [curriculum] tables.")
+        Path | None, typer.Option(help="TOML file with env, train and curriculum tables.")
     ] = None,
     resume: Annotated[
         Path | None, typer.Option(help="Continue the run in this directory from its last "
                                        "checkpoint (steps, optimizer, normalization, stage).")
     ] = None,
     eval_episodes: Annotated[
-        int | None, typer.Option(min=0, help="Episodes of the final report [default: 100].")
+        int | None, typer.Option(min=0, help="Episodes of the final report (default: 100).")
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar or table.")] = False,
 ) -> None:
@@ -441,7 +442,8 @@ def main() -> None:
     except IcarusUserError as exc:
         if debug:
             raise
-        err_console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        err_console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False,
+                          soft_wrap=True)
         sys.exit(2)
     except typer.Abort:
         err_console.print("aborted")
