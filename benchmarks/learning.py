@@ -2,7 +2,8 @@
 
     python benchmarks/learning.py hover        # 100/100 hover episodes within 2 min
     python benchmarks/learning.py straight3    # >= 95 % success within 10 min
-    python benchmarks/learning.py circle8      # >= 3.7 gates per 8 s episode
+    python benchmarks/learning.py circle8      # >= 3.7 gates per 8 s episode (looped circle)
+    python benchmarks/learning.py circle8-1lap # the same on the one-lap built-in circle-8
     python benchmarks/learning.py curriculum   # 3 -> 5 -> 10 gates at >= 80 %
 
 Each writes runs/bench-NAME-seedS/ (the run), docs/img/learning-NAME.png (the

@@ -220,3 +220,18 @@ def test_train_and_resume_on_a_track_file(tmp_path: Path) -> None:
     assert json.loads((out / "eval.json").read_text())["track"] == str(track)
     _invoke("train", "--resume", str(out), "--steps", "1200", "--quiet")
     assert json.loads((out / "final" / "state.json").read_text())["track"] == str(track)
+
+
+def test_resume_ignores_half_written_checkpoints(short_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from icarus.config import load_run_config as load
+    from icarus.training import Run
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(short_run, run_dir)
+    (run_dir / "checkpoints" / ".tmp-step_0000099999-123").mkdir()
+    (run_dir / "checkpoints" / "step_0000099999").mkdir()  # no state.json: never finished
+    run = Run(config=load(run_dir / "config.toml"), out=run_dir)
+    names = [p.name for p in run.checkpoints()]
+    assert names and "step_0000099999" not in names and names == sorted(names)
