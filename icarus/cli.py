@@ -183,6 +183,14 @@ def eval_cmd(
     video_episode: Annotated[
         int, typer.Option(min=0, help="Which episode --video shows (0 = the first).")
     ] = 0,
+    allow_pickle: Annotated[
+        bool,
+        typer.Option(
+            "--allow-pickle",
+            help="Load a stable-baselines3 .zip model. It is a pickle: loading one runs any "
+            "code its author put in it. Only for files you trust.",
+        ),
+    ] = False,
 ) -> None:
     """Fly a policy for some episodes and report gates, success, crashes and lap times."""
     from . import make_env
@@ -194,7 +202,7 @@ def eval_cmd(
 
     get_backend(backend)  # fail fast on names, before building anything
     track_obj = get_track(track)
-    check_policy_spec(policy)
+    check_policy_spec(policy, allow_pickle)
     env_config = env_config_from(
         config, drone=drone, episode_time=episode_time, random_start_gate=random_start_gate
     )
@@ -203,7 +211,7 @@ def eval_cmd(
                        1.0 / env_config.control_hz, disable=quiet) as bar:
         results = evaluate(
             lambda n: make_env(backend, track_obj, num_envs=n, seed=seed, config=env_config),
-            lambda env: bar.track_policy(load_policy(policy, env)),
+            lambda env: bar.track_policy(load_policy(policy, env, allow_pickle)),
             episodes=episodes,
             seed=seed,
             record_paths=plot is not None or video is not None,
@@ -331,6 +339,34 @@ def plot_cmd(
         out = run_dir / "learning_curves.png"
     plot_learning_curves(run_dir, out, smoothing=smoothing)
     console.print(f"learning curves written to {out}")
+
+
+@app.command()
+def export(
+    run: Annotated[Path, typer.Argument(help="A run directory (or a PPO .zip you trained).")],
+    format: Annotated[
+        str, typer.Option("--format", help="'weights' (.npz, never unpickled) or 'onnx'.")
+    ] = "weights",
+    out: Annotated[
+        Path | None, typer.Option(help="File to write (default: RUN/pilot-export.npz or .onnx).")
+    ] = None,
+) -> None:
+    """Write a trained pilot as a file that loads without running code: weights or ONNX."""
+    from .policies.export import export_onnx, export_weights
+    from .registry import did_you_mean
+
+    writers = {"weights": (export_weights, ".npz"), "onnx": (export_onnx, ".onnx")}
+    if format not in writers:
+        raise IcarusUserError(f"unknown --format {format!r}{did_you_mean(format, writers)}")
+    if not run.exists():
+        raise IcarusUserError(f"{run} does not exist; give a run directory of `icarus train`")
+    writer, suffix = writers[format]
+    if out is None:
+        out = (run if run.is_dir() else run.parent) / f"pilot-export{suffix}"
+    elif out.suffix != suffix:
+        raise IcarusUserError(f"--out {out}: a {format} export is a {suffix} file")
+    writer(run, out)
+    console.print(f"{format} pilot written to {out}")
 
 
 @app.command("check-backend")

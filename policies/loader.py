@@ -65,22 +65,56 @@ def resolve_policy_path(spec: str) -> Path:
     )
 
 
-def load_policy(spec: str, env: DroneRacingEnv) -> Any:
-    """A policy for ``env``: a name in ``NAMED_POLICIES``, or a path (``resolve_policy_path``)."""
+def _refuse_pickle(path: Path) -> None:
+    raise IcarusUserError(
+        f"{path} is a stable-baselines3 model: loading it unpickles Python objects, which "
+        "runs any code the file's author put in it. Fly a weights-only pilot instead (the "
+        "run's pilot.npz, or `icarus export RUN --format weights`), or pass --allow-pickle "
+        "if you trust where the file came from"
+    )
+
+
+def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False) -> Any:
+    """A policy for ``env``: a name in ``NAMED_POLICIES``, or a path (``resolve_policy_path``).
+
+    Weights-only ``.npz`` pilots never unpickle. A ``.zip`` model does, so it is refused
+    unless ``allow_pickle`` says the caller trusts it. The policy's observation and action
+    sizes are checked against the env's.
+    """
     if spec in NAMED_POLICIES:
         return NAMED_POLICIES[spec](env)
     path = resolve_policy_path(spec)
     if path.suffix == ".npz":
         from .sb3 import NumpyPilot
 
-        return NumpyPilot(path)
-    from .sb3 import SB3Pilot
+        pilot = NumpyPilot(path)
+    else:
+        if not allow_pickle:
+            _refuse_pickle(path)
+        from .sb3 import SB3Pilot
 
-    vecnormalize = path.parent / "vecnormalize.pkl"
-    return SB3Pilot(path, vecnormalize if vecnormalize.is_file() else None)
+        vecnormalize = path.parent / "vecnormalize.pkl"
+        pilot = SB3Pilot(path, vecnormalize if vecnormalize.is_file() else None)
+    check_policy_sizes(pilot, path, env)
+    return pilot
 
 
-def check_policy_spec(spec: str) -> None:
+def check_policy_sizes(pilot: Any, path: Path, env: DroneRacingEnv) -> None:
+    """A clear error when the policy's input or output size is not the env's."""
+    obs_size, action_size = pilot.sizes()
+    env_obs = env.single_observation_space.shape[0]
+    env_action = env.single_action_space.shape[0]
+    if (obs_size, action_size) != (env_obs, env_action):
+        raise IcarusUserError(
+            f"policy {path} takes observations of size {obs_size} and gives actions of size "
+            f"{action_size}, but this env has observations of size {env_obs} and actions of "
+            f"size {env_action}; it was trained for another observation layout"
+        )
+
+
+def check_policy_spec(spec: str, allow_pickle: bool = False) -> None:
     """Fail early (before building envs) on a policy that cannot be loaded."""
     if spec not in NAMED_POLICIES:
-        resolve_policy_path(spec)
+        path = resolve_policy_path(spec)
+        if path.suffix == ".zip" and not allow_pickle:
+            _refuse_pickle(path)

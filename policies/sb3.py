@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from icarus.env import DroneRacingEnv
+from icarus.errors import IcarusUserError
 from icarus.reward import COMPONENTS
 from icarus.track import Track
 
@@ -243,6 +245,11 @@ class SB3Pilot:
     def reset(self, env_ids: np.ndarray | None = None) -> None:
         """Stateless (an MLP)."""
 
+    def sizes(self) -> tuple[int, int]:
+        """(observation size, action size) of the model's spaces."""
+        return (int(np.prod(self.model.observation_space.shape)),
+                int(np.prod(self.model.action_space.shape)))
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         actions, _ = self.model.predict(self.normalize(obs), deterministic=True)
         return np.asarray(actions, dtype=np.float32)
@@ -252,12 +259,30 @@ class NumpyPilot:
     """The actor of a trained policy, in numpy: observation stats, MLP, mean action."""
 
     def __init__(self, path: Path):
-        with np.load(path, allow_pickle=False) as data:
-            self.meta = json.loads(str(data["meta"]))
-            self.weights = [data[f"w{i}"] for i in range(self.meta["layers"])]
-            self.biases = [data[f"b{i}"] for i in range(self.meta["layers"])]
-            mean = data["obs_mean"] if "obs_mean" in data else None
-            var = data["obs_var"] if "obs_var" in data else None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                self.meta = json.loads(str(data["meta"]))
+                self.weights = [data[f"w{i}"] for i in range(self.meta["layers"])]
+                self.biases = [data[f"b{i}"] for i in range(self.meta["layers"])]
+                mean = data["obs_mean"] if "obs_mean" in data else None
+                var = data["obs_var"] if "obs_var" in data else None
+        except ValueError as exc:
+            if "allow_pickle" in str(exc):
+                raise IcarusUserError(
+                    f"{path} holds pickled objects; a pilot file must be plain arrays "
+                    "(re-export it with `icarus export RUN --format weights`)"
+                ) from None
+            raise IcarusUserError(f"{path}: not a readable pilot file ({exc})") from None
+        except (OSError, EOFError, KeyError, TypeError, json.JSONDecodeError,
+                zipfile.BadZipFile) as exc:
+            raise IcarusUserError(
+                f"{path}: not a readable pilot file ({type(exc).__name__}: {exc}); "
+                "re-export it with `icarus export RUN --format weights`"
+            ) from None
+        shapes_ok = all(w.ndim == 2 for w in self.weights) and all(
+            b.shape == (w.shape[0],) for w, b in zip(self.weights, self.biases, strict=True))
+        if not shapes_ok:
+            raise IcarusUserError(f"{path}: the layer shapes of this pilot do not chain")
         self.normalize = _ObsNormalizer(mean, var, self.meta.get("clip_obs", 10.0),
                                         self.meta.get("epsilon", 1e-8))
         self.activation: Callable[[np.ndarray], np.ndarray] = (
@@ -267,6 +292,10 @@ class NumpyPilot:
 
     def reset(self, env_ids: np.ndarray | None = None) -> None:
         """Stateless (an MLP)."""
+
+    def sizes(self) -> tuple[int, int]:
+        """(observation size, action size) the network takes and gives."""
+        return self.weights[0].shape[1], self.weights[-1].shape[0]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = self.normalize(obs)

@@ -1,0 +1,161 @@
+"""Export a trained pilot to files that load without running anyone's code.
+
+SB3's ``.zip`` models and ``VecNormalize`` statistics are pickles: loading
+one from another team runs whatever it contains. Two safe formats:
+
+- ``weights``: a ``.npz`` of plain arrays (the actor MLP, the observation
+  statistics) plus a JSON header, read with ``allow_pickle=False``. It
+  records what the pilot expects: the observation layout (name -> slice),
+  the action mapping (thrust and body-rate ranges of the drone preset), the
+  drone preset and the control rate. `icarus eval --policy FILE.npz` flies it.
+- ``onnx``: the same network, observation normalization and action clip
+  included, as an ONNX graph (input ``obs`` (N, 39) float32, output
+  ``action`` (N, 4)), for flight computers and other runtimes.
+
+Only the exporter itself unpickles (the run you trained yourself).
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from icarus.drone import get_preset
+from icarus.errors import IcarusUserError
+from icarus.observation import OBS_DIM, OBS_LAYOUT
+
+FORMAT_VERSION = 1
+
+
+def interface_meta(drone: str, control_hz: int) -> dict[str, Any]:
+    """What a pilot file promises about its inputs and outputs."""
+    params = get_preset(drone)
+    return {
+        "format_version": FORMAT_VERSION,
+        "obs_dim": OBS_DIM,
+        "action_dim": 4,
+        "obs_layout": {name: [s.start, s.stop] for name, s in OBS_LAYOUT.items()},
+        "action_mapping": {
+            "thrust": f"(a0 + 1) / 2 * {params.max_collective_accel:.6g} m/s^2 (mass-normalized)",
+            "body_rates": f"a[1:] * {list(params.max_body_rate)} rad/s (FLU roll, pitch, yaw)",
+        },
+        "drone": drone,
+        "control_hz": control_hz,
+    }
+
+
+def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
+    """(model.zip, vecnormalize.pkl or None, training meta) of a run dir or a model file."""
+    if run.is_dir():
+        candidates = [run / "final" / "model.zip", run / "model.zip"]
+        candidates += sorted((run / "checkpoints").glob("step_*/model.zip"), reverse=True)
+        model = next((c for c in candidates if c.is_file()), None)
+        if model is None:
+            raise IcarusUserError(
+                f"run directory {run} holds no model (final/model.zip or checkpoints/); "
+                "export a directory written by `icarus train --out`"
+            )
+    elif run.is_file() and run.suffix == ".zip":
+        model = run
+    else:
+        raise IcarusUserError(f"{run}: not a run directory or a PPO .zip model")
+    stats = model.parent / "vecnormalize.pkl"
+    meta: dict[str, Any] = {}
+    run_dir = run if run.is_dir() else model.parent
+    config = next((d / "config.toml" for d in (run_dir, run_dir.parent)
+                   if (d / "config.toml").is_file()), None)
+    if config is not None:
+        try:
+            data = tomllib.loads(config.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise IcarusUserError(f"{config}: not valid TOML: {exc}") from None
+        env, train = data.get("env", {}), data.get("train", {})
+        meta = {"drone": env.get("drone", "racer"), "control_hz": env.get("control_hz", 50),
+                "backend": train.get("backend"), "track": train.get("track"),
+                "seed": train.get("seed")}
+    return model, stats if stats.is_file() else None, meta
+
+
+def export_weights(run: Path, out: Path, drone: str = "racer", control_hz: int = 50) -> Path:
+    """Write the weights-only ``.npz`` pilot of ``run``."""
+    from .sb3 import export_pilot
+
+    model, stats, meta = _run_files(run)
+    meta = {**meta, **interface_meta(meta.get("drone", drone), meta.get("control_hz", control_hz))}
+    return export_pilot(model, stats, out, meta=meta)
+
+
+def _torch_actor(npz_path: Path):
+    """A torch module equal to the NumpyPilot of ``npz_path`` (normalize, MLP, clip)."""
+    import torch
+
+    with np.load(npz_path, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        weights = [data[f"w{i}"] for i in range(meta["layers"])]
+        biases = [data[f"b{i}"] for i in range(meta["layers"])]
+        mean = data["obs_mean"] if "obs_mean" in data else np.zeros(OBS_DIM, np.float32)
+        var = data["obs_var"] if "obs_var" in data else None
+    clip = float(meta.get("clip_obs", 10.0))
+    scale = (np.ones(OBS_DIM, np.float32) if var is None
+             else 1.0 / np.sqrt(var + meta.get("epsilon", 1e-8))).astype(np.float32)
+    activation = torch.nn.Tanh if meta["activation"] == "tanh" else torch.nn.ReLU
+
+    class Actor(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            layers: list[torch.nn.Module] = []
+            for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+                linear = torch.nn.Linear(w.shape[1], w.shape[0])
+                linear.weight.data = torch.from_numpy(w.copy())
+                linear.bias.data = torch.from_numpy(b.copy())
+                layers.append(linear)
+                if i < len(weights) - 1:
+                    layers.append(activation())
+            self.net = torch.nn.Sequential(*layers)
+            self.register_buffer("mean", torch.from_numpy(np.asarray(mean, np.float32)))
+            self.register_buffer("scale", torch.from_numpy(scale))
+            self.clip_obs = clip if var is not None else float("inf")
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            x = (obs - self.mean) * self.scale
+            if var is not None:
+                x = torch.clamp(x, -self.clip_obs, self.clip_obs)
+            return torch.clamp(self.net(x), -1.0, 1.0)
+
+    return Actor().eval(), meta
+
+
+def export_onnx(run: Path, out: Path, drone: str = "racer", control_hz: int = 50) -> Path:
+    """Write the pilot of ``run`` as an ONNX graph (via the weights-only export)."""
+    import tempfile
+
+    import torch
+
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = export_weights(run, Path(tmp) / "pilot.npz", drone, control_hz)
+        actor, meta = _torch_actor(npz)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(out.name + ".tmp")
+    with warnings.catch_warnings():
+        # the TorchScript exporter is deprecated in favour of one that needs onnxscript;
+        # for a plain MLP it is exact (tests/test_export.py) and needs nothing more
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            actor, (torch.zeros(1, OBS_DIM),), str(partial), input_names=["obs"],
+            output_names=["action"], dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+            opset_version=17, dynamo=False,
+        )
+    import onnx
+
+    model = onnx.load(str(partial))
+    for key, value in meta.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, json.dumps(value)
+    onnx.save(model, str(partial))
+    partial.replace(out)
+    return out
