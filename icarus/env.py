@@ -281,7 +281,8 @@ class DroneRacingEnv(VectorEnv):
             "crash_cause": np.array(CRASH_CAUSES, dtype=object)[cause],
             "crashed": crashed,
             "success": success,
-            "lap_time": np.where(completed, elapsed, np.nan),
+            # a lap time only for a whole course (from the start pose, not a random gate)
+            "lap_time": np.where(completed & (self._start_index == 0), elapsed, np.nan),
             "episode_time": elapsed,
             "start_gate": self._start_index.copy(),
             "speed_at_gates_sum": self._gate_speed_sum.copy(),
@@ -336,8 +337,9 @@ class DroneRacingEnv(VectorEnv):
         yaw = np.full(n, self.track.start_yaw, dtype=np.float64)
         course_index = np.zeros(n, dtype=np.int64)
         if cfg.random_start_gate and not ta.hover and ta.course_length > 1:
-            # k = -1 is the track's start pose; k >= 0 starts just past gate k.
-            k = self._rng.integers(-1, ta.course_length - 1, size=n)
+            # k = -1 is the track's start pose; k >= 0 starts just past gate k. On lapped
+            # tracks k is drawn over the first lap, so the start pose keeps its share.
+            k = self._rng.integers(-1, min(ta.course_length - 1, ta.num_gates), size=n)
             at_gate = k >= 0
             gate = k[at_gate] % ta.num_gates
             position[at_gate] = ta.centers[gate] + 0.5 * ta.normals[gate]

@@ -46,7 +46,8 @@ def first_episodes(env, policy, max_steps=1500):
     for _ in range(max_steps):
         obs, _, term, trunc, info = env.step(policy(obs))
         new = (term | trunc) & ~ended
-        for key in ("success", "gates_passed", "lap_time", "speed_at_gates_sum", "crash_cause"):
+        for key in ("success", "gates_passed", "lap_time", "speed_at_gates_sum", "crash_cause",
+                    "start_gate"):
             buffer = final.setdefault(key, np.empty(env.num_envs, dtype=info[key].dtype))
             buffer[new] = info[key][new]
         ended |= new
@@ -176,3 +177,22 @@ def test_hover_success_counts_as_the_target_reached():
     report = summarize(results, {})
     assert report["metrics"]["success_rate_pct"] == 100.0
     assert report["metrics"]["gates_completed_pct"] == 100.0
+
+
+def test_random_start_on_a_lapped_track_draws_from_the_first_lap():
+    track = icarus.get_track("circle-4").model_copy(update={"laps": 3})
+    env = icarus.make_env("mujoco", track, num_envs=256, seed=0, random_start_gate=True)
+    env.reset()
+    _, _, _, _, info = env.step(hover_actions(env))
+    assert set(info["start_gate"].tolist()) == {0, 1, 2, 3, 4}  # start pose, gates 0..3
+
+
+def test_lap_time_only_for_a_whole_course():
+    env = icarus.make_env("mujoco", "straight-3", num_envs=32, seed=0, random_start_gate=True,
+                          start_position_noise=0.0, start_yaw_noise=0.0)
+    info = first_episodes(env, ScriptedPilot(env.drone))
+    assert info["success"].all()
+    whole = info["start_gate"] == 0
+    assert whole.any() and (~whole).any()
+    assert np.isfinite(info["lap_time"][whole]).all()
+    assert np.isnan(info["lap_time"][~whole]).all()
