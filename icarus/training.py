@@ -9,18 +9,32 @@ A run directory holds::
     pilot.npz                the exported actor + observation statistics (torch-free)
     eval.json                the evaluation report (icarus.evaluation)
 
-Checkpoints are written into a temporary folder and renamed into place, so a
-run killed mid-write never leaves a half checkpoint that ``--resume`` would
-pick; the newest ``keep_checkpoints`` are kept. ``state.json`` carries the
-step count and the curriculum's stage and counters.
+Checkpoints are written into a temporary folder, flushed to disk (fsync) and
+renamed into place, so a run killed mid-write never leaves a half checkpoint
+that ``--resume`` would pick; the newest ``keep_checkpoints`` are kept.
+``state.json`` carries the step count, the curriculum's stage and counters and
+why it was written (``periodic``, ``interrupt``, ``final``).
+
+Fault tolerance: Ctrl-C inside ``learn`` saves a checkpoint at the current step
+and raises ``TrainingInterrupted`` (a ``KeyboardInterrupt``; the CLI prints
+where it is and exits with 130). ``--resume`` checks the newest checkpoint's
+files before loading (``state.json`` parses, ``model.zip`` passes its CRCs,
+``vecnormalize.pkl`` unpickles); a damaged one is reported on stderr, moved
+aside to ``checkpoints/.corrupt-step_N`` and the previous one is used.
+Leftover ``.tmp-*`` / ``.old-*`` folders of a killed write are removed.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import pickle
 import shutil
+import signal
+import sys
 import time
+import zipfile
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +47,21 @@ from .errors import IcarusUserError
 from .reward import COMPONENTS
 
 CHECKPOINT_PREFIX = "step_"
+PARTIAL_PREFIXES = (".tmp-", ".old-")  # folders of a write in progress (or killed)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training: a checkpoint was saved at ``checkpoint`` first."""
+
+    def __init__(self, checkpoint: Path, steps: int, run_dir: Path) -> None:
+        self.checkpoint, self.steps, self.run_dir = checkpoint, steps, run_dir
+        super().__init__(
+            f"interrupted at step {steps}: checkpoint saved to {checkpoint}; "
+            f"continue with: icarus train --resume {run_dir}"
+        )
+
+    def __str__(self) -> str:
+        return self.args[0]
 
 
 # --- callbacks ---------------------------------------------------------------------------
@@ -215,16 +244,17 @@ class Run:
         """The track being trained on, as given (a name or a TOML path, not the track's name)."""
         return self.curriculum.track if self.curriculum else self.config.train.track
 
-    def _state(self) -> dict[str, Any]:
+    def _state(self, reason: str) -> dict[str, Any]:
         return {
             "num_timesteps": int(self.model.num_timesteps),
+            "reason": reason,
             "wall_time": self.wall_time + (time.time() - self._learn_t0
                                            if getattr(self, "_learn_t0", None) else 0.0),
             "track": self.track_spec(),
             "curriculum": self.curriculum.state_dict() if self.curriculum else None,
         }
 
-    def _write(self, folder: Path) -> None:
+    def _write(self, folder: Path, reason: str) -> None:
         """Model, normalization statistics and state into ``folder``, atomically."""
         tmp = folder.with_name(f".tmp-{folder.name}-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
@@ -232,7 +262,8 @@ class Run:
         self.model.save(str(tmp / "model.zip"))
         if hasattr(self.venv, "obs_rms"):
             self.venv.save(str(tmp / "vecnormalize.pkl"))
-        (tmp / "state.json").write_text(json.dumps(self._state(), indent=2) + "\n")
+        (tmp / "state.json").write_text(json.dumps(self._state(reason), indent=2) + "\n")
+        _fsync_folder(tmp)
         if folder.exists():
             old = folder.with_name(f".old-{folder.name}-{os.getpid()}")
             folder.replace(old)
@@ -241,10 +272,10 @@ class Run:
         else:
             tmp.replace(folder)
 
-    def save_checkpoint(self) -> Path:
+    def save_checkpoint(self, reason: str = "periodic") -> Path:
         folder = self.checkpoints_dir / f"{CHECKPOINT_PREFIX}{int(self.model.num_timesteps):010d}"
         self.checkpoints_dir.mkdir(parents=True, exist_ok=True)
-        self._write(folder)
+        self._write(folder, reason)
         for old in self.checkpoints()[: -self.config.train.keep_checkpoints]:
             shutil.rmtree(old, ignore_errors=True)
         return folder
@@ -253,7 +284,7 @@ class Run:
         from .policies.sb3 import export_pilot
 
         folder = self.out / "final"
-        self._write(folder)
+        self._write(folder, "final")
         vn = folder / "vecnormalize.pkl"
         export_pilot(folder / "model.zip", vn if vn.is_file() else None, self.out / "pilot.npz",
                      meta=self.pilot_meta())
@@ -270,6 +301,154 @@ class Run:
             "drone": c.env.drone,
             "control_hz": c.env.control_hz,
         }
+
+
+    def remove_partial_writes(self) -> list[Path]:
+        """Delete the ``.tmp-*`` / ``.old-*`` folders a killed write left behind."""
+        removed = []
+        for parent in (self.out, self.checkpoints_dir):
+            if not parent.is_dir():
+                continue
+            for p in parent.iterdir():
+                if p.is_dir() and p.name.startswith(PARTIAL_PREFIXES):
+                    shutil.rmtree(p, ignore_errors=True)
+                    removed.append(p)
+        return removed
+
+    def resume_checkpoint(self) -> tuple[Path, dict[str, Any]]:
+        """The newest usable checkpoint (or ``final/``) and its state.
+
+        Damaged ones are reported on stderr (which file, why, what is used instead) and,
+        under ``checkpoints/``, moved aside to ``.corrupt-step_N``.
+        """
+        self.remove_partial_writes()
+        candidates = self.checkpoints()
+        final = self.out / "final"
+        if (final / "state.json").is_file():
+            # final/ is the newest unless checkpoints were written after it (a later session).
+            last = (int(candidates[-1].name.removeprefix(CHECKPOINT_PREFIX)) if candidates
+                    else -1)
+            final_steps = _steps_of(final)
+            if final_steps is None or final_steps >= last:  # None: damaged, report it
+                candidates = [*candidates, final]
+        normalized = self.config.train.normalize_obs or self.config.train.normalize_reward
+        bad: list[tuple[Path, str]] = []
+        for folder in reversed(candidates):
+            problem = checkpoint_problem(folder, normalized)
+            if problem is None:
+                for damaged, why in bad:
+                    print(f"warning: checkpoint {damaged}: {why}; resuming from {folder} "
+                          "instead", file=sys.stderr, flush=True)
+                    _move_aside(damaged)
+                return folder, json.loads((folder / "state.json").read_text())
+            bad.append((folder, problem))
+        if not bad:
+            raise IcarusUserError(f"--resume {self.out}: no checkpoint found in "
+                                  f"{self.checkpoints_dir}")
+        reasons = "; ".join(f"{p.name}: {why}" for p, why in bad)
+        raise IcarusUserError(
+            f"--resume {self.out}: no usable checkpoint in {self.out} ({reasons}); start a "
+            "new run with --out, or restore a checkpoint folder from a backup"
+        )
+
+
+def _steps_of(folder: Path) -> int | None:
+    try:
+        return int(json.loads((folder / "state.json").read_text())["num_timesteps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def checkpoint_problem(folder: Path, normalized: bool = True) -> str | None:
+    """Why the checkpoint in ``folder`` cannot be resumed from (naming the file), or None.
+
+    Checks without loading the model: ``state.json`` parses with an integer step count,
+    ``model.zip`` is a zip whose members pass their CRCs and holds SB3's ``data`` and
+    ``policy.pth``, ``vecnormalize.pkl`` (required when the run normalizes) unpickles to
+    statistics. The pickle is the run's own, the same file resume loads anyway.
+    """
+    state_file = folder / "state.json"
+    try:
+        state = json.loads(state_file.read_text())
+        steps = state["num_timesteps"]
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise ValueError(f"num_timesteps is {steps!r}, not a step count")
+    except FileNotFoundError:
+        return "state.json is missing"
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return f"state.json is unreadable ({type(exc).__name__}: {exc})"
+    model = folder / "model.zip"
+    try:
+        with zipfile.ZipFile(model) as z:
+            broken = z.testzip()
+            if broken is not None:
+                raise zipfile.BadZipFile(f"CRC mismatch in member {broken!r}")
+            missing = {"data", "policy.pth"} - set(z.namelist())
+            if missing:
+                raise zipfile.BadZipFile(f"members {sorted(missing)} missing")
+            json.loads(z.read("data"))
+    except FileNotFoundError:
+        return "model.zip is missing"
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        return f"model.zip is truncated or corrupt ({type(exc).__name__}: {exc})"
+    vn = folder / "vecnormalize.pkl"
+    if vn.is_file():
+        try:
+            with vn.open("rb") as f:
+                stats = pickle.load(f)
+            if not hasattr(stats, "obs_rms"):
+                raise ValueError(f"holds a {type(stats).__name__}, not VecNormalize statistics")
+        except Exception as exc:  # noqa: BLE001 - any unpickling failure means "corrupt"
+            return f"vecnormalize.pkl is truncated or corrupt ({type(exc).__name__}: {exc})"
+    elif normalized:
+        return "vecnormalize.pkl is missing (the run normalizes observations)"
+    return None
+
+
+def _move_aside(folder: Path) -> None:
+    """Rename a damaged ``checkpoints/step_N`` to ``.corrupt-step_N`` (kept, never picked)."""
+    if folder.parent.name != "checkpoints":
+        return  # final/ is rewritten at the end of the resumed session
+    target = folder.with_name(f".corrupt-{folder.name}")
+    shutil.rmtree(target, ignore_errors=True)
+    try:
+        folder.replace(target)
+    except OSError:
+        pass
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Flush the files of ``folder`` and the folder itself to disk (before the rename)."""
+    for p in folder.iterdir():
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def _sigint_ignored():
+    """No second Ctrl-C while the interrupt checkpoint is being written (main thread only)."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _make_venv(config: RunConfig, track: str):
@@ -343,18 +522,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     state: dict[str, Any] = {}
     checkpoint: Path | None = None
     if resume:
-        found = run.checkpoints()
-        if (out / "final" / "state.json").is_file():
-            final_state = json.loads((out / "final" / "state.json").read_text())
-            last = found[-1] if found else None
-            last_steps = (json.loads((last / "state.json").read_text())["num_timesteps"]
-                          if last else -1)
-            if final_state["num_timesteps"] >= last_steps:
-                found = [*found, out / "final"]
-        if not found:
-            raise IcarusUserError(f"--resume {out}: no checkpoint found in {run.checkpoints_dir}")
-        checkpoint = found[-1]
-        state = json.loads((checkpoint / "state.json").read_text())
+        checkpoint, state = run.resume_checkpoint()
         run.wall_time = float(state.get("wall_time", 0.0))
     else:
         prepare_out_dir(out)
@@ -401,6 +569,9 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
             _merge_csv([previous, progress], previous)
         else:
             progress.replace(previous)
+    if resume and previous.is_file():
+        # Rows logged after the checkpoint (a killed session's lost steps) are redone now.
+        _merge_csv([previous], previous, max_steps=int(model.num_timesteps))
     model.set_logger(configure(str(out / "tb"), ["tensorboard", "csv"]))
 
     metrics = RaceMetricsCallback()
@@ -413,11 +584,21 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     chain += callbacks or []
 
     remaining = t.steps - int(model.num_timesteps)
+    interrupted: Path | None = None
     try:
         if remaining > 0:
             run._learn_t0 = time.time()
-            model.learn(total_timesteps=remaining, callback=CallbackList(chain),
-                        reset_num_timesteps=not resume, progress_bar=False)
+            try:
+                model.learn(total_timesteps=remaining, callback=CallbackList(chain),
+                            reset_num_timesteps=not resume, progress_bar=False)
+            except KeyboardInterrupt:
+                # Ctrl-C: keep what was learned. The weights and optimizer are those of the
+                # last update; the steps of a rollout in progress count as done.
+                with _sigint_ignored():
+                    for cb in chain:
+                        if isinstance(cb, ProgressCallback):
+                            cb._on_training_end()
+                    interrupted = run.save_checkpoint("interrupt")
             run.wall_time += time.time() - run._learn_t0
             run._learn_t0 = None
     finally:
@@ -425,12 +606,17 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
         if previous.is_file():
             _merge_csv([previous, progress], progress)
             previous.unlink()
+    if interrupted is not None:
+        raise TrainingInterrupted(interrupted, int(model.num_timesteps), out)
     run.save_final()
     return run
 
 
-def _merge_csv(parts: list[Path], out: Path) -> None:
-    """Concatenate CSV files whose headers may differ (union of columns, first seen first)."""
+def _merge_csv(parts: list[Path], out: Path, max_steps: int | None = None) -> None:
+    """Concatenate CSV files whose headers may differ (union of columns, first seen first).
+
+    With ``max_steps``, rows whose ``time/total_timesteps`` exceeds it are dropped.
+    """
     import csv
 
     rows: list[dict[str, str]] = []
@@ -442,6 +628,9 @@ def _merge_csv(parts: list[Path], out: Path) -> None:
             reader = csv.DictReader(f)
             header += [k for k in reader.fieldnames or [] if k not in header]
             rows += list(reader)
+    if max_steps is not None:
+        rows = [r for r in rows if not r.get("time/total_timesteps")
+                or int(float(r["time/total_timesteps"])) <= max_steps]
     tmp = out.with_name(out.name + ".tmp")
     with tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=header, restval="")
