@@ -291,7 +291,7 @@ def train(
     from .config import load_run_config
     from .registry import get_backend
     from .track import get_track
-    from .training import evaluate_run, load_resume_config
+    from .training import TrainingInterrupted, evaluate_run, load_resume_config
     from .training import train as run_training
 
     flags = {"backend": backend, "track": track, "steps": steps, "seed": seed,
@@ -310,7 +310,11 @@ def train(
     get_track(t.track)
     if out is None:
         out = Path("runs") / f"{Path(t.track).stem}-seed{t.seed}"
-    run = run_training(run_config, out, resume=resume is not None, quiet=quiet)
+    try:
+        run = run_training(run_config, out, resume=resume is not None, quiet=quiet)
+    except TrainingInterrupted as exc:  # Ctrl-C: a checkpoint was saved; no traceback
+        err_console.print(str(exc), highlight=False, markup=False, soft_wrap=True)
+        raise typer.Exit(130) from None
     if t.eval_episodes > 0:
         report = evaluate_run(run, t.eval_episodes)
         if not quiet:
