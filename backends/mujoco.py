@@ -3,7 +3,9 @@
 The MJCF is generated in code from ``DroneParams``: one free body per drone
 with the preset's mass and principal inertia, contacts disabled (drones pass
 through each other; ground and gate collisions are race logic in the core),
-no air. At each physics substep the shared ``RateController`` turns the CTBR
+no air, and no automatic reset on NaN (MuJoCo's default resets the whole model, which
+would teleport every drone when one blows up; the core ends that one env's episode
+instead). At each physics substep the shared ``RateController`` turns the CTBR
 command into a body thrust and torque, applied to all drones at once through
 ``xfrc_applied``. State is read as array views of ``qpos``/``qvel``: MuJoCo's
 free-joint angular velocity is already in the body frame and its quaternion
@@ -47,7 +49,7 @@ def drone_mjcf(
     return (
         '<mujoco model="icarus">'
         f'<option timestep="{timestep}" integrator="{integrator}" gravity="0 0 {-GRAVITY}" '
-        'density="0" viscosity="0"><flag contact="disable"/></option>'
+        'density="0" viscosity="0"><flag contact="disable" autoreset="disable"/></option>'
         '<default><geom contype="0" conaffinity="0" mass="0"/></default>'
         f"<worldbody>{''.join(bodies)}</worldbody></mujoco>"
     )
@@ -89,6 +91,9 @@ class MujocoRaceEnv(DroneRacingEnv):
             rotmat = quat_to_rotmat(qpos[:, 3:7])
             xfrc[:, 0:3] = rotmat[:, :, 2] * thrust[:, None]
             xfrc[:, 3:6] = np.einsum("nij,nj->ni", rotmat, torque_body)
+            # A NaN force on one body makes MuJoCo's force accumulation NaN for every body;
+            # a drone whose state blew up gets no force (the core ends its episode).
+            np.nan_to_num(xfrc, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             mujoco.mj_step(self.model, self.data)
 
     def physics_state(self) -> DroneState:

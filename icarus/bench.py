@@ -176,21 +176,27 @@ def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> d
         torch.set_num_threads(train.torch_threads)
     steps = train.n_steps * train.num_envs * rollouts
 
-    def rate(venv) -> float:
+    def build(venv):
         venv = VecNormalize(venv, norm_obs=train.normalize_obs, norm_reward=False)
         model = build_ppo(venv, train)
         model.learn(train.n_steps * train.num_envs)  # warm-up
-        rates = []
-        for _ in range(repeats):
+        return model
+
+    models = {
+        "env": build(RaceVecEnv(make_env(backend, "circle-8", num_envs=train.num_envs, seed=0,
+                                         random_start_gate=True))),
+        "null": build(NullVecEnv(train.num_envs)),
+    }
+    # Alternate the two, repeat by repeat, so a change of load on the machine hits both.
+    rates: dict[str, list[float]] = {"env": [], "null": []}
+    for _ in range(repeats):
+        for key, model in models.items():
             start = time.perf_counter()
             model.learn(steps, reset_num_timesteps=False)
-            rates.append(steps / (time.perf_counter() - start))
-        venv.close()
-        return statistics.median(rates)
-
-    env_rate = rate(RaceVecEnv(make_env(backend, "circle-8", num_envs=train.num_envs, seed=0,
-                                        random_start_gate=True)))
-    null_rate = rate(NullVecEnv(train.num_envs))
+            rates[key].append(steps / (time.perf_counter() - start))
+    for model in models.values():
+        model.get_env().close()
+    env_rate, null_rate = statistics.median(rates["env"]), statistics.median(rates["null"])
     return {
         "backend": backend,
         "num_envs": train.num_envs,

@@ -23,7 +23,6 @@ import numpy as np
 
 from .drone import DroneParams
 from .errors import IcarusUserError
-from .state import cross3
 
 # Command columns: mass-normalized collective thrust (m/s^2), then body rates (rad/s).
 COMMAND_DIM = 4
@@ -76,6 +75,9 @@ def mixer_matrix(params: DroneParams) -> np.ndarray:
     )
 
 
+_NEXT, _AFTER_NEXT = [1, 2, 0], [2, 0, 1]  # cyclic axis indices of a cross product
+
+
 class RateController:
     """Batched body-rate loop, X mixer, motor clipping and optional motor lag.
 
@@ -95,6 +97,7 @@ class RateController:
         self._allocation_inv_t = np.ascontiguousarray(self.allocation_inv.T)
         self._allocation_t = np.ascontiguousarray(self.allocation.T)
         self._inertia_gain = self.inertia * self.gain
+        self._inertia_cross = self.inertia[_AFTER_NEXT] - self.inertia[_NEXT]
         self.max_motor_thrust = params.max_motor_thrust
         tau = params.motor_time_constant
         self.lag_alpha = 1.0 if tau == 0 else 1.0 - np.exp(-dt / tau)
@@ -108,8 +111,9 @@ class RateController:
         """(N, 4) clipped motor thrust setpoints (N) for CTBR ``command``."""
         wrench = np.empty((command.shape[0], 4))
         wrench[:, 0] = command[:, 0] * self.params.mass
-        wrench[:, 1:] = self._inertia_gain * (command[:, 1:] - omega_body)
-        wrench[:, 1:] += cross3(omega_body, self.inertia * omega_body)  # gyroscopic term
+        # w x (J w) for a principal (diagonal) J: ((Jz-Jy) wy wz, (Jx-Jz) wz wx, (Jy-Jx) wx wy)
+        gyroscopic = omega_body[:, _NEXT] * omega_body[:, _AFTER_NEXT] * self._inertia_cross
+        wrench[:, 1:] = self._inertia_gain * (command[:, 1:] - omega_body) + gyroscopic
         motors = wrench @ self._allocation_inv_t
         np.maximum(motors, 0.0, out=motors)
         return np.minimum(motors, self.max_motor_thrust, out=motors)

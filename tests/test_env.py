@@ -196,3 +196,30 @@ def test_lap_time_only_for_a_whole_course():
     assert whole.any() and (~whole).any()
     assert np.isfinite(info["lap_time"][whole]).all()
     assert np.isnan(info["lap_time"][~whole]).all()
+
+
+class BlowUpMidStep(MujocoRaceEnv):
+    """Drone 1's velocity turns NaN in the middle of a control period, once."""
+
+    blown = False
+
+    def physics_step(self, command):
+        if not self.blown:
+            self.blown = True
+            self._qvel[1, 3] = np.nan  # the next mj_step integrates a NaN for drone 1 only
+        super().physics_step(command)
+
+
+def test_a_blow_up_stays_in_its_own_env():
+    env = BlowUpMidStep(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
+                        start_yaw_noise=0.0)
+    reference = MujocoRaceEnv(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
+                              start_yaw_noise=0.0)
+    obs, _ = env.reset()
+    ref, _ = reference.reset()
+    obs, _, term, _, info = env.step(hover_actions(env))
+    ref, *_ = reference.step(hover_actions(reference))
+    assert term.tolist() == [False, True, False]
+    assert info["crash_cause"][1] == "non_finite_state"
+    np.testing.assert_array_equal(obs[[0, 2]], ref[[0, 2]])  # the others did not notice
+    assert np.isfinite(obs).all()
