@@ -309,3 +309,20 @@ def plot_scaling(report: dict[str, Any], path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The stepping figures as a Markdown table (for docs/results.md)."""
+    backends = sorted({r["backend"] for r in report["results"]})
+    counts = sorted({r["num_envs"] for r in report["results"]})
+    rates = sorted({(r["physics_hz"], r["control_hz"]) for r in report["results"]}, reverse=True)
+    lines = ["| backend | rates (Hz) | mode | " + " | ".join(f"n={n}" for n in counts) + " |",
+             "| --- | --- | --- | " + " | ".join("---:" for _ in counts) + " |"]
+    for backend in backends:
+        for physics_hz, control_hz in rates:
+            for mode in ("batched", "per_env"):
+                cells = [find(report, backend, n, mode, physics_hz, control_hz) for n in counts]
+                lines.append(f"| {backend} | {physics_hz}/{control_hz} | {mode} | "
+                             + " | ".join("-" if c is None else f"{c:,.0f}" for c in cells)
+                             + " |")
+    return "\n".join(lines)

@@ -210,7 +210,8 @@ class BlowUpMidStep(MujocoRaceEnv):
         super().physics_step(command)
 
 
-def test_a_blow_up_stays_in_its_own_env():
+def test_a_blow_up_stays_in_its_own_env(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its NaN warning to MUJOCO_LOG.TXT in the cwd
     env = BlowUpMidStep(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
                         start_yaw_noise=0.0)
     reference = MujocoRaceEnv(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,

@@ -34,7 +34,8 @@ def adversarial(step: int, rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("backend", backend_names())
-def test_fuzz_backend(backend):
+def test_fuzz_backend(backend, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # engines may log warnings (MUJOCO_LOG.TXT) into the cwd
     per_backend = TOTAL_ENV_STEPS // len(backend_names())
     env = icarus.make_env(backend, "circle-8", num_envs=NUM_ENVS, seed=0,
                           random_start_gate=True, start_position_noise=0.5,

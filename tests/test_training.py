@@ -130,9 +130,12 @@ def test_optimizer_and_normalization_survive_resume(short_run: Path) -> None:
 
 def test_eval_loads_a_run_directory(short_run: Path, tmp_path: Path) -> None:
     report = tmp_path / "r.json"
-    for policy in (short_run, short_run / "final" / "model.zip"):
+    # the run directory flies its weights-only pilot.npz; the .zip is a pickle and needs
+    # the explicit flag (tests/test_export.py checks the refusal)
+    for policy, flags in ((short_run, []), (short_run / "final" / "model.zip",
+                                            ["--allow-pickle"])):
         _invoke("eval", "--policy", str(policy), "--episodes", "3", "--json", str(report),
-                "--quiet")
+                "--quiet", *flags)
         assert json.loads(report.read_text())["episodes"] == 3
 
 
