@@ -41,6 +41,8 @@ from .reward import RewardConfig, RewardShaper, progress_potential
 from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
 from .track import Track, format_validation_error, get_track
 
+_CRASH_CAUSE_NAMES = np.array(CRASH_CAUSES, dtype=object)
+
 
 class EnvConfig(BaseModel):
     """Everything about an env that is not the track or the backend."""
@@ -257,14 +259,13 @@ class DroneRacingEnv(VectorEnv):
             done=done,
         )
         new_target = self._course_index % ta.num_gates
-        self._potential = np.where(
-            passed,
-            progress_potential(
-                state.position, ta.centers[new_target], ta.normals[new_target],
+        self._potential = potential_after
+        if passed.any():  # re-base the potential on the new target gate
+            ids = np.flatnonzero(passed)
+            self._potential[ids] = progress_potential(
+                state.position[ids], ta.centers[new_target[ids]], ta.normals[new_target[ids]],
                 self.config.reward.progress_mode,
-            ),
-            potential_after,
-        )
+            )
 
         elapsed = self._steps * self.control_dt
         gates_passed = self._course_index - self._start_index
@@ -278,7 +279,7 @@ class DroneRacingEnv(VectorEnv):
             "gates_passed": gates_passed.copy(),
             "passed_gate": passed,
             "target_gate": new_target,
-            "crash_cause": np.array(CRASH_CAUSES, dtype=object)[cause],
+            "crash_cause": _CRASH_CAUSE_NAMES[cause],
             "crashed": crashed,
             "success": success,
             # a lap time only for a whole course (from the start pose, not a random gate)
@@ -288,15 +289,16 @@ class DroneRacingEnv(VectorEnv):
             "speed_at_gates_sum": self._gate_speed_sum.copy(),
             "episode_done": done,
         }
-        obs = self._observe()
+        obs = self._observe(rpy=rpy)
         if done.any():
             info["final_obs"] = obs.copy()
             info["_final_obs"] = done.copy()
             ids = np.flatnonzero(done)
-            self._reset_envs(ids)
-            self._state = self.physics_state()
+            start = self._reset_envs(ids)
+            for field in ("position", "quaternion", "velocity", "angular_velocity"):
+                getattr(self._state, field)[ids] = getattr(start, field)
             self._accel[ids] = 0.0
-            obs = self._observe()
+            obs = self._observe(ids)  # only the rows of the envs that restarted
         return obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
@@ -353,9 +355,10 @@ class DroneRacingEnv(VectorEnv):
         state = DroneState(position, euler_to_quat(rpy), np.zeros((n, 3)), np.zeros((n, 3)))
         return state, course_index
 
-    def _reset_envs(self, ids: np.ndarray) -> None:
+    def _reset_envs(self, ids: np.ndarray) -> DroneState | None:
+        """Restart envs ``ids``; returns the start states they were given."""
         if ids.size == 0:
-            return
+            return None
         start, course_index = self._start_states(ids)
         self.physics_reset(ids, start)
         ta = self.track_arrays
@@ -368,12 +371,16 @@ class DroneRacingEnv(VectorEnv):
             start.position, ta.centers[target], ta.normals[target],
             self.config.reward.progress_mode,
         )
+        return start
 
-    def _observe(self) -> np.ndarray:
-        """Fill the observation buffer from the current state."""
-        s, ta, cfg = self._state, self.track_arrays, self.config
+    def _observe(self, ids: np.ndarray | None = None,
+                 rpy: np.ndarray | None = None) -> np.ndarray:
+        """Fill the observation buffer from the current state (only rows ``ids`` if given)."""
+        ta, cfg = self.track_arrays, self.config
+        s = self._state if ids is None else self._state.subset(ids)
+        rows = slice(None) if ids is None else ids
         rotmat = quat_to_rotmat(s.quaternion)
-        specific_force = world_to_body(rotmat, self._accel + np.array([0.0, 0.0, GRAVITY]))
+        specific_force = world_to_body(rotmat, self._accel[rows] + np.array([0.0, 0.0, GRAVITY]))
         gyro = s.angular_velocity
         if cfg.imu_accel_noise > 0:
             specific_force = specific_force + self._rng.normal(
@@ -381,18 +388,23 @@ class DroneRacingEnv(VectorEnv):
             )
         if cfg.imu_gyro_noise > 0:
             gyro = gyro + self._rng.normal(0.0, cfg.imu_gyro_noise, gyro.shape)
-        ahead = lookahead_gates(self._course_index, ta, LOOKAHEAD_GATES)
-        return build_observation(
-            self._obs,
+        course_index, steps = self._course_index[rows], self._steps[rows]
+        ahead = lookahead_gates(course_index, ta, LOOKAHEAD_GATES)
+        out = self._obs if ids is None else np.empty((ids.size, OBS_DIM), dtype=np.float32)
+        build_observation(
+            out,
             position=s.position,
             velocity=s.velocity,
             rotmat=rotmat,
-            rpy=quat_to_euler(s.quaternion),
+            rpy=quat_to_euler(s.quaternion) if rpy is None else rpy,
             angular_velocity=s.angular_velocity,
             specific_force_body=specific_force,
             gyro_body=gyro,
             lookahead_centers=ta.centers[ahead],
-            course_progress=np.minimum(self._course_index / ta.course_length, 1.0),
-            time_fraction=np.minimum(self._steps / self.max_steps, 1.0),
-            target_gate_fraction=(self._course_index % ta.num_gates) / ta.num_gates,
+            course_progress=np.minimum(course_index / ta.course_length, 1.0),
+            time_fraction=np.minimum(steps / self.max_steps, 1.0),
+            target_gate_fraction=(course_index % ta.num_gates) / ta.num_gates,
         )
+        if ids is not None:
+            self._obs[ids] = out
+        return self._obs
