@@ -7,9 +7,9 @@ no air, and no automatic reset on NaN (MuJoCo's default resets the whole model, 
 would teleport every drone when one blows up; the core ends that one env's episode
 instead). At each physics substep the shared ``RateController`` turns the CTBR
 command into a body thrust and torque, applied to all drones at once through
-``xfrc_applied``. State is read as array views of ``qpos``/``qvel``: MuJoCo's
-free-joint angular velocity is already in the body frame and its quaternion
-is scalar-first, as ``DroneState`` wants.
+``xfrc_applied``. State is read from array views of ``qpos``/``qvel`` and
+returned as copies: MuJoCo's free-joint angular velocity is already in the
+body frame and its quaternion is scalar-first, as ``DroneState`` wants.
 """
 
 from __future__ import annotations

@@ -22,8 +22,9 @@ every substep. Conventions handled here:
 - torques are applied with ``WORLD_FRAME`` (rotated here): ``LINK_FRAME`` on
   a multibody base is applied in the wrong frame by some PyBullet versions.
 
-PyBullet integrates with semi-implicit Euler at ``physics_dt``; MuJoCo's
-backend uses RK4. ``icarus.parity`` measures how far apart they fly.
+PyBullet integrates with semi-implicit Euler at ``physics_dt``, like the
+MuJoCo backend (its Euler integrator); ``icarus.parity`` measures how far
+apart they fly (machine precision, docs/results.md).
 """
 
 from __future__ import annotations

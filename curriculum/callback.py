@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from icarus.errors import IcarusUserError
 from icarus.policies.sb3 import ScaledSchedule
 
 
@@ -106,8 +107,9 @@ class CurriculumCallback(BaseCallback):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if list(state["stages"]) != self.stages:
-            raise ValueError(
-                f"curriculum stages changed: checkpoint has {state['stages']}, config {self.stages}"
+            raise IcarusUserError(
+                f"curriculum stages changed: the checkpoint has {state['stages']}, the config "
+                f"{self.stages}; resume with the run's own [curriculum] stages"
             )
         self.stage = int(state["stage"])
         self.lr_factor = float(state["lr_factor"])

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -21,6 +20,12 @@ from rich.markup import escape
 from rich.table import Table
 
 from .errors import IcarusUserError
+from .files import read_toml
+
+try:  # typer >= 0.20 vendors click; older releases depend on it
+    from typer._click.exceptions import ClickException as _ClickException
+except ImportError:  # pragma: no cover - depends on the installed typer
+    from click.exceptions import ClickException as _ClickException
 
 app = typer.Typer(
     name="icarus",
@@ -45,19 +50,6 @@ def _root(
 
 
 # --- shared option handling ------------------------------------------------------------
-
-
-def read_toml(path: Path, what: str) -> dict[str, Any]:
-    """A TOML file as a dict, with one-line errors for missing, empty or broken files."""
-    if not path.is_file():
-        raise IcarusUserError(f"{what} file {path} does not exist (or is not a file)")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise IcarusUserError(f"{path}: not valid TOML: {exc}") from None
-    if not data:
-        raise IcarusUserError(f"{path}: the file is empty")
-    return data
 
 
 def env_config_from(config_file: Path | None, **flags: Any):
@@ -207,6 +199,8 @@ def eval_cmd(
         config, drone=drone, episode_time=episode_time, random_start_gate=random_start_gate
     )
     _check_picture_options(plot, video, video_episode, episodes)
+    if json_out is not None and json_out.is_dir():
+        raise IcarusUserError(f"--json {json_out} is a directory; give a file name")
     with eval_progress(episodes, MAX_BATCH, env_config.episode_time,
                        1.0 / env_config.control_hz, disable=quiet) as bar:
         results = evaluate(
@@ -490,13 +484,9 @@ def main() -> None:
         sys.exit(130)
     except SystemExit:
         raise
-    except Exception as exc:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
+    except _ClickException as exc:  # usage errors (bad option values): click's own message
+        exc.show()
+        sys.exit(exc.exit_code)
     if isinstance(rc, int) and rc != 0:
         sys.exit(rc)
 

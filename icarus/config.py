@@ -163,7 +163,7 @@ TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig
 
 def load_run_config(config_file: Path | None = None, **flags: Any) -> RunConfig:
     """Defaults < ``config_file``'s tables < ``flags`` (``[train]`` keys; None = not given)."""
-    from .cli import read_toml
+    from .files import read_toml
 
     data: dict[str, Any] = {}
     if config_file is not None:

@@ -4,8 +4,9 @@ One instance flies ``num_envs`` independent drones; every array has the env
 index first. The base class owns the race (track, gates, observation,
 reward, termination, resets) by composing the pure functions of
 ``race``, ``observation`` and ``reward``; a backend subclass owns only
-physics, through three hooks:
+physics, through four hooks:
 
+- ``physics_init()``: build the engine model for ``num_envs`` drones;
 - ``physics_reset(env_ids, state)``: put the drones ``env_ids`` in ``state``;
 - ``physics_step(command)``: advance every drone one control period under
   the (N, 4) CTBR command (mass-normalized thrust m/s^2, body rates rad/s);
@@ -76,6 +77,11 @@ class EnvConfig(BaseModel):
 
     @model_validator(mode="after")
     def _rates(self) -> EnvConfig:
+        if self.episode_time * self.control_hz < 1:
+            raise ValueError(
+                f"episode_time ({self.episode_time} s) is shorter than one control period "
+                f"(1/{self.control_hz} s); use at least {1 / self.control_hz:g} s"
+            )
         if self.physics_hz % self.control_hz:
             raise ValueError(
                 f"physics_hz ({self.physics_hz}) must be a whole multiple of control_hz "
@@ -141,6 +147,7 @@ class DroneRacingEnv(VectorEnv):
         self._start_index = np.zeros(n, dtype=np.int64)
         self._potential = np.zeros(n)
         self._gate_speed_sum = np.zeros(n)
+        self._no_normal = np.zeros((n, 3))
         self._needs_reset = True
         self.physics_init()
 
@@ -187,6 +194,11 @@ class DroneRacingEnv(VectorEnv):
             self._rng = np.random.default_rng(seed)
             self._seed = seed
         mask = None if options is None else options.get("reset_mask")
+        if mask is not None and self._needs_reset:
+            raise RuntimeError(
+                "a masked reset needs every env started first: call reset() without "
+                "reset_mask after construction or set_track()"
+            )
         ids = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         self._reset_envs(ids)
         self._needs_reset = False
@@ -252,7 +264,8 @@ class DroneRacingEnv(VectorEnv):
             crashed=crashed,
             completed=completed,
             velocity=state.velocity,
-            gate_normal=ta.normals[target],
+            # a hover target has no passage direction: no alignment reward there
+            gate_normal=self._no_normal if ta.hover else ta.normals[target],
             rpy=rpy,
             angular_velocity=state.angular_velocity,
             dt=self.control_dt,
@@ -309,8 +322,12 @@ class DroneRacingEnv(VectorEnv):
 
     def set_track(self, track: str | Track) -> None:
         """Fly ``track`` from now on; every env restarts (call ``reset`` after)."""
-        self.track = get_track(track)
-        self._set_track_arrays()
+        previous, self.track = self.track, get_track(track)
+        try:
+            self._set_track_arrays()
+        except IcarusUserError:
+            self.track = previous
+            raise
         self._needs_reset = True
 
     def _set_track_arrays(self) -> None:
@@ -367,6 +384,7 @@ class DroneRacingEnv(VectorEnv):
         self._course_index[ids] = course_index
         self._start_index[ids] = course_index
         self._gate_speed_sum[ids] = 0.0
+        self.shaper.reset(ids)
         self._potential[ids] = progress_potential(
             start.position, ta.centers[target], ta.normals[target],
             self.config.reward.progress_mode,

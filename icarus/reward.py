@@ -117,6 +117,10 @@ class RewardShaper:
         self._return = np.zeros(num_envs)
         self.return_stats = RunningStd()
 
+    def reset(self, env_ids: np.ndarray) -> None:
+        """Envs ``env_ids`` start new episodes: forget their running returns."""
+        self._return[env_ids] = 0.0
+
     def compute(
         self,
         *,

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -407,14 +406,9 @@ def format_validation_error(exc: ValidationError, source: str) -> str:
 
 def load_track_file(path: Path) -> Track:
     """Read and validate a TOML track; errors name the file, the field and the fix."""
-    if not path.is_file():
-        raise IcarusUserError(f"track file {path} does not exist (or is not a file)")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise IcarusUserError(f"{path}: not valid TOML: {exc}") from None
-    if not data:
-        raise IcarusUserError(f"{path}: the file is empty; see docs/tracks.md for the format")
+    from .files import read_toml
+
+    data = read_toml(path, "track", "; see docs/tracks.md for the format")
     data.setdefault("name", path.stem)
     try:
         return Track.model_validate(data)

@@ -40,11 +40,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from .config import RunConfig
 from .errors import IcarusUserError
 from .reward import COMPONENTS
+from .track import format_validation_error
 
 CHECKPOINT_PREFIX = "step_"
 PARTIAL_PREFIXES = (".tmp-", ".old-")  # folders of a write in progress (or killed)
@@ -472,6 +474,8 @@ def _check_recipe(config: RunConfig, track: str) -> None:
 
 
 def prepare_out_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise IcarusUserError(f"--out {out} is a file; give a directory for the run")
     if (out / "config.toml").exists() or (out / "checkpoints").exists():
         raise IcarusUserError(
             f"{out} already holds a training run; continue it with --resume {out}, or "
@@ -482,8 +486,8 @@ def prepare_out_dir(out: Path) -> None:
 
 def load_resume_config(run_dir: Path, config_file: Path | None, **flags: Any) -> RunConfig:
     """The run's saved config, then ``config_file`` and ``flags`` on top (e.g. more steps)."""
-    from .cli import read_toml
     from .config import TABLES, load_run_config
+    from .files import read_toml
 
     saved = run_dir / "config.toml"
     if not saved.is_file():
@@ -494,14 +498,32 @@ def load_resume_config(run_dir: Path, config_file: Path | None, **flags: Any) ->
     base = read_toml(saved, "run config")
     if config_file is not None:
         extra = read_toml(config_file, "config")
-        for name in TABLES:
-            base.setdefault(name, {}).update(extra.get(name, {}))
+        unknown = set(extra) - set(TABLES)
+        if unknown:
+            raise IcarusUserError(
+                f"{config_file}: unknown table(s) {sorted(unknown)}; valid: {', '.join(TABLES)}"
+            )
+        _deep_update(base, extra)
+    try:
+        text = RunConfig.model_validate(base).to_toml()
+    except ValidationError as exc:
+        source = f"{saved}" + (f" with {config_file}" if config_file else "")
+        raise IcarusUserError(format_validation_error(exc, source)) from None
     merged = run_dir / ".resume-config.toml"
-    merged.write_text(RunConfig.model_validate(base).to_toml())
+    merged.write_text(text)
     try:
         return load_run_config(merged, **flags)
     finally:
         merged.unlink(missing_ok=True)
+
+
+def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> None:
+    """Merge ``extra`` into ``base`` table by table (``[env.reward]`` keeps unset keys)."""
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _deep_update(base[key], value)
+        else:
+            base[key] = value
 
 
 def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = False,

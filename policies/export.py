@@ -67,7 +67,8 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
     stats = model.parent / "vecnormalize.pkl"
     meta: dict[str, Any] = {}
     run_dir = run if run.is_dir() else model.parent
-    config = next((d / "config.toml" for d in (run_dir, run_dir.parent)
+    # a run dir, or a model inside final/ or checkpoints/step_N/ of one
+    config = next((d / "config.toml" for d in (run_dir, run_dir.parent, run_dir.parent.parent)
                    if (d / "config.toml").is_file()), None)
     if config is not None:
         try:

@@ -120,3 +120,13 @@ def test_check_backend_parity_option():
     result = runner.invoke(app, ["check-backend", "pybullet", "--check", "spaces", "--parity"])
     assert result.exit_code == 0, result.stdout
     assert "parity" in result.stdout and "vs mujoco" in result.stdout
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["eval", "--episodes", "0"], "Invalid value for '--episodes'"),
+    (["eval", "--bogus"], "No such option: --bogus"),
+])
+def test_usage_errors_are_clicks_message_and_exit_2(args, expected):
+    proc = icarus_cli(*args)
+    assert proc.returncode == 2
+    assert expected in proc.stderr and "Traceback" not in proc.stderr

@@ -224,3 +224,18 @@ def test_a_blow_up_stays_in_its_own_env(tmp_path, monkeypatch):
     assert info["crash_cause"][1] == "non_finite_state"
     np.testing.assert_array_equal(obs[[0, 2]], ref[[0, 2]])  # the others did not notice
     assert np.isfinite(obs).all()
+
+
+def test_episode_shorter_than_a_control_period_is_rejected():
+    with pytest.raises(IcarusUserError, match="shorter than one control period"):
+        icarus.make_env("mujoco", episode_time=0.001)
+
+
+def test_masked_reset_needs_a_full_reset_first():
+    env = icarus.make_env("mujoco", num_envs=2)
+    with pytest.raises(RuntimeError, match="without reset_mask"):
+        env.reset(options={"reset_mask": np.array([True, False])})
+    env.reset()
+    env.set_track("circle-3")
+    with pytest.raises(RuntimeError, match="set_track"):
+        env.reset(options={"reset_mask": np.array([True, False])})

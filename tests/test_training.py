@@ -238,3 +238,23 @@ def test_resume_ignores_half_written_checkpoints(short_run: Path, tmp_path: Path
     run = Run(config=load(run_dir / "config.toml"), out=run_dir)
     names = [p.name for p in run.checkpoints()]
     assert names and "step_0000099999" not in names and names == sorted(names)
+
+
+def test_resume_config_merges_nested_tables(short_run: Path, tmp_path: Path) -> None:
+    """A resume --config that sets one reward weight keeps the run's other weights."""
+    from icarus.training import load_resume_config
+
+    run = tmp_path / "run"
+    run.mkdir()
+    text = (short_run / "config.toml").read_text()
+    assert "gate_pass = 10.0" in text
+    (run / "config.toml").write_text(text.replace("gate_pass = 10.0", "gate_pass = 3.0"))
+    extra = tmp_path / "extra.toml"
+    extra.write_text("[env.reward]\nprogress = 2.5\n")
+    merged = load_resume_config(run, extra)
+    assert merged.env.reward.progress == 2.5
+    assert merged.env.reward.gate_pass == 3.0  # the run's own value, not the default
+    assert merged.env.episode_time == 1.0
+    extra.write_text("[trian]\nsteps = 5\n")
+    with pytest.raises(IcarusUserError, match="unknown table"):
+        load_resume_config(run, extra)

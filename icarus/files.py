@@ -1,0 +1,26 @@
+"""Reading the user's files: one helper, one set of one-line errors."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .errors import IcarusUserError
+
+
+def read_toml(path: Path, what: str, empty_hint: str = "") -> dict[str, Any]:
+    """A TOML file as a dict; missing, broken or empty files are one-line user errors.
+
+    ``what`` names the file's role in the message ("config", "track");
+    ``empty_hint`` is appended to the message for an empty file.
+    """
+    if not path.is_file():
+        raise IcarusUserError(f"{what} file {path} does not exist (or is not a file)")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise IcarusUserError(f"{path}: not valid TOML: {exc}") from None
+    if not data:
+        raise IcarusUserError(f"{path}: the file is empty{empty_hint}")
+    return data
