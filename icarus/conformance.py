@@ -73,14 +73,22 @@ def check_spaces(backend: str) -> CheckResult:
 
 
 def check_masked_reset(backend: str) -> CheckResult:
-    """Resetting some envs leaves the others exactly where they were."""
-    env = _make(backend, num_envs=4, start_position_noise=0.2)
+    """Resetting some envs leaves the others exactly where they were, and flying on as if
+    nothing happened (compared with a twin env that was not reset)."""
+    env, twin = (_make(backend, num_envs=4, start_position_noise=0.2) for _ in range(2))
     env.reset(seed=1)
+    twin.reset(seed=1)
     rng = np.random.default_rng(0)
+
+    def actions() -> np.ndarray:
+        a = _hover_actions(env)
+        a[:, 1:] = rng.uniform(-0.3, 0.3, (4, 3))
+        return a
+
     for _ in range(10):
-        actions = _hover_actions(env)
-        actions[:, 1:] = rng.uniform(-0.3, 0.3, (4, 3))
-        env.step(actions)
+        a = actions()
+        env.step(a)
+        twin.step(a)
     before = env.physics_state()
     mask = np.array([True, False, True, False])
     env.reset(options={"reset_mask": mask})
@@ -91,9 +99,17 @@ def check_masked_reset(backend: str) -> CheckResult:
         for f in ("position", "quaternion", "velocity", "angular_velocity")
     )
     moved = float(np.abs(after.position[mask] - before.position[mask]).max())
+    later = 0.0
+    for _ in range(10):
+        a = actions()
+        obs, *_ = env.step(a)
+        twin_obs, *_ = twin.step(a)
+        later = max(later, float(np.abs(obs[untouched] - twin_obs[untouched]).max()))
     env.close()
-    ok = drift == 0.0 and moved > 0.0
-    figure = f"untouched drift {drift:.1e}, reset moved {moved:.2f} m"
+    twin.close()
+    ok = drift == 0.0 and moved > 0.0 and later == 0.0
+    figure = (f"untouched drift {drift:.1e}, then {later:.1e} over 10 steps; "
+              f"reset moved {moved:.2f} m")
     return CheckResult("masked_reset", ok, figure)
 
 
