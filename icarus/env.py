@@ -249,8 +249,7 @@ class DroneRacingEnv(VectorEnv):
         potential_after = progress_potential(
             state.position, ta.centers[target], ta.normals[target], self.config.reward.progress_mode
         )
-        speed = np.linalg.norm(state.velocity, axis=1)
-        self._gate_speed_sum += speed * passed
+        self._gate_speed_sum[passed] += np.linalg.norm(state.velocity[passed], axis=1)
         self._course_index += passed
         completed = (self._course_index >= ta.course_length) & (not ta.hover)
         truncated = (self._steps >= self.max_steps) & ~crashed & ~completed

@@ -139,14 +139,15 @@ class RewardShaper:
         """Return ``(total, components)``; all arrays are (N,) float64."""
         w = self.config
         flying = ~crashed
-        speed = np.linalg.norm(velocity, axis=1)
+        speed_at_pass = np.zeros(self.num_envs)  # sparse: norms only where a gate was passed
+        speed_at_pass[passed] = np.linalg.norm(velocity[passed], axis=1)
         components = {
             "progress": w.progress * (potential_after - potential_before),
             "gate_pass": w.gate_pass * passed,
             "velocity_alignment": w.velocity_alignment
             * np.einsum("nk,nk->n", velocity, gate_normal)
             * dt,
-            "gate_speed": w.gate_speed * speed * passed,
+            "gate_speed": w.gate_speed * speed_at_pass,
             "crash": -w.crash * crashed,
             "time": np.full(self.num_envs, -w.time * dt),
             "orientation": -w.orientation * (np.abs(rpy[:, 0]) + np.abs(rpy[:, 1])) * dt,

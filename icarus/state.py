@@ -131,15 +131,6 @@ def body_to_world(rotmat: np.ndarray, vec_body: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nj->ni", rotmat, vec_body)
 
 
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays; several times faster than ``np.cross``."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
-
-
 def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     """Scalar-first -> scalar-last (PyBullet's order)."""
     return q[..., [1, 2, 3, 0]]

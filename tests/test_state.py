@@ -4,7 +4,6 @@ import numpy as np
 
 from icarus.state import (
     body_to_world,
-    cross3,
     euler_to_quat,
     quat_to_euler,
     quat_to_rotmat,
@@ -49,12 +48,6 @@ def test_yaw_90_left_maps_body_x_to_world_y():
 def test_euler_round_trip():
     rpy = np.random.default_rng(1).uniform([-3, -1.5, -3], [3, 1.5, 3], size=(100, 3))
     np.testing.assert_allclose(quat_to_euler(euler_to_quat(rpy)), rpy, atol=1e-9)
-
-
-def test_cross3_matches_numpy():
-    rng = np.random.default_rng(2)
-    a, b = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
-    np.testing.assert_allclose(cross3(a, b), np.cross(a, b))
 
 
 def test_quaternion_order_conversions():
