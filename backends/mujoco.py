@@ -5,9 +5,11 @@ with the preset's mass and principal inertia, contacts disabled (drones pass
 through each other; ground and gate collisions are race logic in the core),
 no air, and no automatic reset on NaN (MuJoCo's default resets the whole model, which
 would teleport every drone when one blows up; the core ends that one env's episode
-instead). At each physics substep the shared ``RateController`` turns the CTBR
-command into a body thrust and torque, applied to all drones at once through
-``xfrc_applied``. State is read from array views of ``qpos``/``qvel`` and
+instead). At each physics substep the shared drone model
+(``icarus.dynamics.DroneDynamics``: latency, rate loop, mixer, motors, drag)
+turns the CTBR command into a world force and torque per drone, applied to all
+drones at once through ``xfrc_applied``; the mean specific force it reports
+over the control period is the IMU reading. State is read from array views of ``qpos``/``qvel`` and
 returned as copies: MuJoCo's free-joint angular velocity is already in the
 body frame and its quaternion is scalar-first, as ``DroneState`` wants.
 """
@@ -17,8 +19,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from icarus.control import RateController
 from icarus.drone import DroneParams
+from icarus.dynamics import DroneDynamics
 from icarus.env import DroneRacingEnv
 from icarus.state import GRAVITY, DroneState, quat_to_rotmat
 
@@ -74,7 +76,7 @@ class MujocoRaceEnv(DroneRacingEnv):
         self._qpos = self.data.qpos.reshape(n, 7)  # views into MuJoCo's buffers
         self._qvel = self.data.qvel.reshape(n, 6)
         self._xfrc = self.data.xfrc_applied[1:]  # body 0 is the world
-        self.controller = RateController(self.drone, n, self.physics_dt)
+        self.dynamics = DroneDynamics(self.drone, n, self.physics_dt)
 
     def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         self._qpos[env_ids, 0:3] = state.position
@@ -82,15 +84,16 @@ class MujocoRaceEnv(DroneRacingEnv):
         self._qvel[env_ids, 0:3] = state.velocity
         self._qvel[env_ids, 3:6] = state.angular_velocity
         self.data.qacc_warmstart[:] = 0.0
-        self.controller.reset(env_ids)
+        self.dynamics.reset(env_ids, state.angular_velocity)
 
     def physics_step(self, command: np.ndarray) -> None:
         qpos, qvel, xfrc = self._qpos, self._qvel, self._xfrc
+        dynamics = self.dynamics
+        dynamics.begin_period()
         for _ in range(self.substeps):
-            thrust, torque_body = self.controller.step(command, qvel[:, 3:6])
             rotmat = quat_to_rotmat(qpos[:, 3:7])
-            xfrc[:, 0:3] = rotmat[:, :, 2] * thrust[:, None]
-            xfrc[:, 3:6] = np.einsum("nij,nj->ni", rotmat, torque_body)
+            xfrc[:, 0:3], xfrc[:, 3:6] = dynamics.step(command, rotmat, qvel[:, 0:3],
+                                                       qvel[:, 3:6])
             # A NaN force on one body makes MuJoCo's force accumulation NaN for every body;
             # a drone whose state blew up gets no force (the core ends its episode).
             np.nan_to_num(xfrc, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
@@ -102,4 +105,5 @@ class MujocoRaceEnv(DroneRacingEnv):
             quaternion=self._qpos[:, 3:7].copy(),
             velocity=self._qvel[:, 0:3].copy(),
             angular_velocity=self._qvel[:, 3:6].copy(),
+            specific_force=self.dynamics.mean_specific_force(),
         )

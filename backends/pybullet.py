@@ -9,9 +9,9 @@ group and mask 0): drones pass through each other, and ground and gate
 crashes are race logic in the core. There is no ground plane.
 
 At each physics substep the backend reads every drone's pose and velocity,
-runs the shared ``RateController`` once for all drones, then applies one
-world-frame force (the thrust, along body +z, at the centre of mass) and one
-world-frame torque per drone and calls ``stepSimulation``. PyBullet clears
+runs the shared drone model (``icarus.dynamics.DroneDynamics``) once for all
+drones, then applies one world-frame force (thrust plus drag, at the centre of
+mass) and one world-frame torque per drone and calls ``stepSimulation``. PyBullet clears
 external forces after every ``stepSimulation``, so they are applied again at
 every substep. Conventions handled here:
 
@@ -37,7 +37,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from icarus.control import RateController
+from icarus.dynamics import DroneDynamics
 from icarus.env import DroneRacingEnv
 from icarus.state import (
     GRAVITY,
@@ -145,7 +145,7 @@ class PybulletRaceEnv(DroneRacingEnv):
         self._reset_pose = client.resetBasePositionAndOrientation
         self._reset_velocity = client.resetBaseVelocity
 
-        self.controller = RateController(params, n, self.physics_dt)
+        self.dynamics = DroneDynamics(params, n, self.physics_dt)
         # Engine-side state, refreshed by ``_read`` (world frame, scalar-last quaternion).
         self._pos = np.zeros((n, 3))
         self._quat_xyzw = np.zeros((n, 4))
@@ -177,19 +177,21 @@ class PybulletRaceEnv(DroneRacingEnv):
             body = self._bodies[i]
             self._reset_pose(body, state.position[row].tolist(), quat[row].tolist())
             self._reset_velocity(body, state.velocity[row].tolist(), omega_world[row].tolist())
-        self.controller.reset(env_ids)
+        self.dynamics.reset(env_ids, state.angular_velocity)
         self._fresh = False
 
     def physics_step(self, command: np.ndarray) -> None:
         bodies, world = self._bodies, pybullet.WORLD_FRAME
         apply_force, apply_torque = self._apply_force, self._apply_torque
+        dynamics = self.dynamics
+        dynamics.begin_period()
         for _ in range(self.substeps):
             self._read()
             rotmat = quat_to_rotmat(quat_xyzw_to_wxyz(self._quat_xyzw))
             omega_body = world_to_body(rotmat, self._omega_world)
-            thrust, torque_body = self.controller.step(command, omega_body)
-            force = (rotmat[:, :, 2] * thrust[:, None]).tolist()
-            torque = body_to_world(rotmat, torque_body).tolist()
+            force_world, torque_world = dynamics.step(command, rotmat, self._vel, omega_body)
+            force = force_world.tolist()
+            torque = torque_world.tolist()
             pos = self._pos.tolist()
             for i, body in enumerate(bodies):
                 apply_force(body, -1, force[i], pos[i], world)
@@ -206,6 +208,7 @@ class PybulletRaceEnv(DroneRacingEnv):
             quaternion=quat,
             velocity=self._vel.copy(),
             angular_velocity=world_to_body(quat_to_rotmat(quat), self._omega_world),
+            specific_force=self.dynamics.mean_specific_force(),
         )
 
     def physics_close(self) -> None:

@@ -55,7 +55,7 @@ def _root(
 def env_config_from(config_file: Path | None, **flags: Any):
     """EnvConfig from defaults < the file's [env] table < flags that were given."""
     from .env import EnvConfig
-    from .track import format_validation_error
+    from .errors import format_validation_error
 
     data: dict[str, Any] = {}
     if config_file is not None:
@@ -350,8 +350,8 @@ def export(
     ] = None,
 ) -> None:
     """Write a trained pilot as a file that loads without running code: weights or ONNX."""
+    from .errors import did_you_mean
     from .policies.export import export_onnx, export_weights
-    from .registry import did_you_mean
 
     writers = {"weights": (export_weights, ".npz"), "onnx": (export_onnx, ".onnx")}
     if format not in writers:
@@ -379,7 +379,8 @@ def check_backend(
 ) -> None:
     """Run the conformance suite on a backend: one line per check, exit 1 on any failure."""
     from .conformance import CHECKS, REQUIRED_CHECKS, run_check
-    from .registry import did_you_mean, get_backend
+    from .errors import did_you_mean
+    from .registry import get_backend
 
     get_backend(name)
     names = list(only or REQUIRED_CHECKS)

@@ -21,8 +21,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .env import EnvConfig
-from .errors import IcarusUserError
-from .track import format_validation_error
+from .errors import IcarusUserError, format_validation_error
 
 
 class TrainConfig(BaseModel):

@@ -31,16 +31,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .control import action_to_command, check_actions_finite
-from .drone import DroneParams, get_preset
-from .errors import IcarusUserError
+from .drone import PRESETS, DroneParams, resolve_drone
+from .errors import IcarusUserError, format_validation_error
 from .observation import LOOKAHEAD_GATES, OBS_DIM, build_observation
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events, lookahead_gates
 from .reward import RewardConfig, RewardShaper, progress_potential
 from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
-from .track import Track, format_validation_error, get_track
+from .track import Track, get_track
 
 _CRASH_CAUSE_NAMES = np.array(CRASH_CAUSES, dtype=object)
 
@@ -50,7 +50,11 @@ class EnvConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    drone: str = Field("racer", description="Drone preset: 'racer' or 'crazyflie'.")
+    drone: str | DroneParams = Field(
+        "racer",
+        description="Drone: a preset name (`icarus drones`), a drone TOML file (read when the "
+        "config is built, so a saved config carries the drone itself) or its fields as a table.",
+    )
     physics_hz: int = Field(500, ge=50, le=20_000, description="Physics rate, Hz.")
     control_hz: int = Field(50, ge=1, le=1000, description="Policy rate, Hz.")
     episode_time: float = Field(
@@ -74,6 +78,17 @@ class EnvConfig(BaseModel):
         description="Hover task: success if within this distance of the target at the time limit.",
     )
     reward: RewardConfig = Field(default_factory=RewardConfig)
+
+    @field_validator("drone", mode="before")
+    @classmethod
+    def _drone(cls, value: Any) -> Any:
+        if isinstance(value, str) and value not in PRESETS:
+            return resolve_drone(value)  # a file: loaded now, errors name it
+        return value
+
+    @property
+    def drone_name(self) -> str:
+        return self.drone if isinstance(self.drone, str) else self.drone.name
 
     @model_validator(mode="after")
     def _rates(self) -> EnvConfig:
@@ -122,7 +137,7 @@ class DroneRacingEnv(VectorEnv):
             raise IcarusUserError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.config = EnvConfig.build(config, **overrides)
         self.track = get_track(track)
-        self.drone: DroneParams = get_preset(self.config.drone)
+        self.drone: DroneParams = resolve_drone(self.config.drone)
         self.num_envs = int(num_envs)
         self.control_dt = 1.0 / self.config.control_hz
         self.physics_dt = 1.0 / self.config.physics_hz
@@ -137,11 +152,10 @@ class DroneRacingEnv(VectorEnv):
         self.shaper = RewardShaper(self.config.reward, self.num_envs)
         self._set_track_arrays()
         n = self.num_envs
-        self._rng = np.random.default_rng(seed)
-        self._seed = seed
+        self._seed_streams(seed)
         self._obs = np.zeros((n, OBS_DIM), dtype=np.float32)
         self._state = DroneState.zeros(n)
-        self._accel = np.zeros((n, 3))
+        self._specific_force = np.zeros((n, 3))  # body frame, the IMU's accelerometer
         self._steps = np.zeros(n, dtype=np.int64)
         self._course_index = np.zeros(n, dtype=np.int64)  # gate passages so far
         self._start_index = np.zeros(n, dtype=np.int64)
@@ -191,8 +205,7 @@ class DroneRacingEnv(VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all envs, or those in ``options["reset_mask"]`` (bool (N,))."""
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
-            self._seed = seed
+            self._seed_streams(seed)
         mask = None if options is None else options.get("reset_mask")
         if mask is not None and self._needs_reset:
             raise RuntimeError(
@@ -203,7 +216,7 @@ class DroneRacingEnv(VectorEnv):
         self._reset_envs(ids)
         self._needs_reset = False
         self._state = self.physics_state()
-        self._accel[ids] = 0.0
+        self._specific_force_at_rest(ids)
         return self._observe().copy(), {}
 
     def step(
@@ -230,7 +243,14 @@ class DroneRacingEnv(VectorEnv):
                 strict=True,
             ):
                 new[bad] = old[bad]
-        self._accel = (state.velocity - prev.velocity) / self.control_dt
+        if state.specific_force is not None:
+            self._specific_force = state.specific_force
+        else:  # estimate: the velocity change over the period, in the body frame at its end
+            accel = (state.velocity - prev.velocity) / self.control_dt
+            self._specific_force = world_to_body(quat_to_rotmat(state.quaternion),
+                                                 accel + np.array([0.0, 0.0, GRAVITY]))
+        if not finite.all():
+            self._specific_force[~finite] = 0.0
         self._state = state
         self._steps += 1
 
@@ -309,13 +329,26 @@ class DroneRacingEnv(VectorEnv):
             start = self._reset_envs(ids)
             for field in ("position", "quaternion", "velocity", "angular_velocity"):
                 getattr(self._state, field)[ids] = getattr(start, field)
-            self._accel[ids] = 0.0
+            self._specific_force_at_rest(ids)
             obs = self._observe(ids)  # only the rows of the envs that restarted
         return obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
         self.physics_close()
         super().close(**kwargs)
+
+    def _seed_streams(self, seed: int | None) -> None:
+        """One generator per random source, so turning one on leaves the others unchanged:
+        start poses (``_rng``, seeded as it always was) and sensor noise (``_sensor_rng``)."""
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._sensor_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+
+    def _specific_force_at_rest(self, ids: np.ndarray) -> None:
+        """A (re)started drone's IMU reads gravity's reaction, as if it had been held still."""
+        rotmat = quat_to_rotmat(self._state.quaternion[ids])
+        self._specific_force[ids] = world_to_body(
+            rotmat, np.tile([0.0, 0.0, GRAVITY], (len(ids), 1)))
 
     # --- race logic composition --------------------------------------------------------
 
@@ -397,14 +430,14 @@ class DroneRacingEnv(VectorEnv):
         s = self._state if ids is None else self._state.subset(ids)
         rows = slice(None) if ids is None else ids
         rotmat = quat_to_rotmat(s.quaternion)
-        specific_force = world_to_body(rotmat, self._accel[rows] + np.array([0.0, 0.0, GRAVITY]))
+        specific_force = self._specific_force[rows]
         gyro = s.angular_velocity
         if cfg.imu_accel_noise > 0:
-            specific_force = specific_force + self._rng.normal(
+            specific_force = specific_force + self._sensor_rng.normal(
                 0.0, cfg.imu_accel_noise, specific_force.shape
             )
         if cfg.imu_gyro_noise > 0:
-            gyro = gyro + self._rng.normal(0.0, cfg.imu_gyro_noise, gyro.shape)
+            gyro = gyro + self._sensor_rng.normal(0.0, cfg.imu_gyro_noise, gyro.shape)
         course_index, steps = self._course_index[rows], self._steps[rows]
         ahead = lookahead_gates(course_index, ta, LOOKAHEAD_GATES)
         out = self._obs if ids is None else np.empty((ids.size, OBS_DIM), dtype=np.float32)

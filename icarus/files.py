@@ -1,4 +1,4 @@
-"""Reading the user's files: one helper, one set of one-line errors."""
+"""Reading and writing the user's TOML files: one reader with one-line errors, one writer."""
 
 from __future__ import annotations
 
@@ -24,3 +24,12 @@ def read_toml(path: Path, what: str, empty_hint: str = "") -> dict[str, Any]:
     if not data:
         raise IcarusUserError(f"{path}: the file is empty{empty_hint}")
     return data
+
+
+def write_toml(data: dict[str, Any]) -> str:
+    """``data`` as TOML text (tomli-w: strings escaped, tables nested).
+
+    ``read_toml`` reads it back to ``data``."""
+    import tomli_w
+
+    return tomli_w.dumps(data)

@@ -9,12 +9,10 @@ this repository.
 
 from __future__ import annotations
 
-import difflib
-from collections.abc import Iterable
 from importlib import metadata
 from typing import TYPE_CHECKING
 
-from .errors import IcarusUserError
+from .errors import IcarusUserError, did_you_mean
 
 if TYPE_CHECKING:
     from .env import DroneRacingEnv
@@ -23,14 +21,6 @@ BACKEND_GROUP = "icarus.backends"
 
 # Backends registered in-process (tests, notebooks) on top of the entry points.
 _extra_backends: dict[str, type] = {}
-
-
-def did_you_mean(name: str, choices: Iterable[str]) -> str:
-    """'; valid: a, b (did you mean 'a'?)' for an error message."""
-    choices = sorted(choices)
-    close = difflib.get_close_matches(name, choices, n=1, cutoff=0.5)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"; valid choices: {', '.join(choices)}{hint}"
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:

@@ -27,6 +27,10 @@ class DroneState:
     quaternion: np.ndarray  # (N, 4) (w, x, y, z), body -> world
     velocity: np.ndarray  # (N, 3) m/s, world frame
     angular_velocity: np.ndarray  # (N, 3) rad/s, body frame
+    #: (N, 3) m/s^2, body frame: what an accelerometer read over the last control period
+    #: (mean non-gravitational acceleration). Engine backends fill it from the drone model; a
+    #: simulator that reports its own IMU passes it here. None: the env estimates it.
+    specific_force: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, num: int) -> DroneState:
@@ -44,6 +48,7 @@ class DroneState:
             self.quaternion.copy(),
             self.velocity.copy(),
             self.angular_velocity.copy(),
+            None if self.specific_force is None else self.specific_force.copy(),
         )
 
     def subset(self, idx: np.ndarray) -> DroneState:
@@ -53,6 +58,7 @@ class DroneState:
             self.quaternion[idx],
             self.velocity[idx],
             self.angular_velocity[idx],
+            None if self.specific_force is None else self.specific_force[idx],
         )
 
     def is_finite(self) -> np.ndarray:

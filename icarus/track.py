@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import IcarusUserError
+from .errors import IcarusUserError, format_validation_error
 
 Vec3 = tuple[float, float, float]
 
@@ -358,7 +358,7 @@ def builtin_track_help() -> dict[str, str]:
 
 def get_track(name_or_path: str | Path | Track) -> Track:
     """A built-in track by name, or a track read from a TOML file."""
-    from .registry import did_you_mean
+    from .errors import did_you_mean
 
     if isinstance(name_or_path, Track):
         return name_or_path
@@ -388,20 +388,6 @@ def get_track(name_or_path: str | Path | Track) -> Track:
         f"unknown track {name!r}: not a built-in name and not a .toml file; built-in: "
         f"{', '.join(builtin_track_names())} (N = gate count){hint}"
     )
-
-
-def format_validation_error(exc: ValidationError, source: str) -> str:
-    """One message per problem: file, field path, what is wrong."""
-    parts = []
-    for err in exc.errors():
-        loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key; remove it or check its spelling"
-        elif err["type"] == "missing":
-            msg = "required key is missing; add it"
-        parts.append(f"{loc}: {msg}")
-    return f"{source}: invalid: " + "; ".join(parts)
 
 
 def load_track_file(path: Path) -> Track:

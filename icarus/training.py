@@ -44,9 +44,8 @@ from pydantic import ValidationError
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from .config import RunConfig
-from .errors import IcarusUserError
+from .errors import IcarusUserError, format_validation_error
 from .reward import COMPONENTS
-from .track import format_validation_error
 
 CHECKPOINT_PREFIX = "step_"
 PARTIAL_PREFIXES = (".tmp-", ".old-")  # folders of a write in progress (or killed)

@@ -7,8 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from icarus.env import DroneRacingEnv
-from icarus.errors import IcarusUserError
-from icarus.registry import did_you_mean
+from icarus.errors import IcarusUserError, did_you_mean
 
 from .scripted import ScriptedPilot
 

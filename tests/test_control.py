@@ -1,16 +1,12 @@
-"""Action mapping, rate loop, mixer, clipping and motor lag: pure numpy, no simulator."""
+"""Action mapping, rate loop, mixer, clipping and motor lag of the ideal drone: pure numpy."""
 
 import numpy as np
 import pytest
 
-from icarus.control import (
-    RateController,
-    action_to_command,
-    check_actions_finite,
-    command_to_action,
-    mixer_matrix,
-)
+from icarus.control import action_to_command, check_actions_finite, command_to_action
 from icarus.drone import CRAZYFLIE, PRESETS, RACER, get_preset
+from icarus.dynamics import DroneDynamics
+from icarus.dynamics.mixer import mix, mixer_matrix, wrench_from_motors
 from icarus.errors import IcarusUserError
 from icarus.state import GRAVITY
 
@@ -35,8 +31,8 @@ def test_command_to_action_inverts_the_mapping():
 def test_hover_action_balances_gravity(params):
     c = action_to_command(np.array([[params.hover_action, 0, 0, 0]]), params)
     assert c[0, 0] == pytest.approx(GRAVITY)
-    ctrl = RateController(params, 1, 0.002)
-    thrust, torque = ctrl.step(c, np.zeros((1, 3)))
+    ctrl = DroneDynamics(params, 1, 0.002)
+    thrust, torque = ctrl.body_wrench(c, np.zeros((1, 3)))
     assert thrust[0] == pytest.approx(params.mass * GRAVITY)
     np.testing.assert_allclose(torque, 0.0, atol=1e-12)
     np.testing.assert_allclose(ctrl.motor_thrust, params.mass * GRAVITY / 4)
@@ -53,11 +49,11 @@ def test_mixer_is_invertible_and_signs_are_flu():
 
 def test_gyroscopic_term_is_cancelled():
     """With w_des = w the controller outputs exactly w x Jw, so J dw/dt = tau - w x Jw = 0."""
-    ctrl = RateController(RACER, 1, 0.002)
+    ctrl = DroneDynamics(RACER, 1, 0.002)
     w = np.array([[2.0, -1.0, 4.0]])
     cmd = np.array([[GRAVITY * 1.5, *w[0]]])
-    setpoint = ctrl.motor_commands(cmd, w)
-    wrench = setpoint @ ctrl.allocation.T
+    setpoint = ctrl.motor_setpoints(cmd, w)
+    wrench = setpoint @ mixer_matrix(RACER).T
     jw = np.asarray(RACER.inertia) * w
     np.testing.assert_allclose(wrench[0, 1:], np.cross(w, jw)[0], atol=1e-12)
 
@@ -65,12 +61,12 @@ def test_gyroscopic_term_is_cancelled():
 def test_closed_loop_tracks_with_time_constant_one_over_kp():
     """Integrate Euler's equation with the controller: each axis is first order at Kp."""
     dt, steps = 1e-4, 300
-    ctrl = RateController(RACER, 1, dt)
+    ctrl = DroneDynamics(RACER, 1, dt)
     J = np.asarray(RACER.inertia)
     w = np.array([[0.0, 0.0, 3.0]])  # spinning in yaw couples roll and pitch without the term
     target = np.array([[4.0, -3.0, 3.0]])
     for _ in range(steps):
-        _, tau = ctrl.step(np.array([[GRAVITY, *target[0]]]), w)
+        _, tau = ctrl.body_wrench(np.array([[GRAVITY, *target[0]]]), w)
         w = w + dt * (tau - np.cross(w, J * w)) / J
     t = steps * dt
     expected = target + (np.array([[0.0, 0.0, 3.0]]) - target) * np.exp(-t * np.array(
@@ -79,9 +75,9 @@ def test_closed_loop_tracks_with_time_constant_one_over_kp():
 
 
 def test_motor_thrusts_are_clipped():
-    ctrl = RateController(RACER, 3, 0.002)
+    ctrl = DroneDynamics(RACER, 3, 0.002)
     cmd = np.array([[100.0, 50, 0, 0], [0.0, -50, 50, 5], [GRAVITY, 0, 0, 1e4]])
-    setpoint = ctrl.motor_commands(cmd, np.zeros((3, 3)))
+    setpoint = ctrl.motor_setpoints(cmd, np.zeros((3, 3)))
     assert setpoint.min() >= 0.0 and setpoint.max() <= RACER.max_motor_thrust
     assert setpoint[0].tolist() == [RACER.max_motor_thrust] * 4
 
@@ -89,14 +85,14 @@ def test_motor_thrusts_are_clipped():
 def test_first_order_motor_lag():
     params = RACER.model_copy(update={"motor_time_constant": 0.02})
     dt = 0.002
-    ctrl = RateController(params, 1, dt)
+    ctrl = DroneDynamics(params, 1, dt)
     start = ctrl.motor_thrust.copy()
     cmd = np.array([[params.max_collective_accel, 0, 0, 0]])
-    ctrl.step(cmd, np.zeros((1, 3)))
+    ctrl.body_wrench(cmd, np.zeros((1, 3)))
     alpha = 1 - np.exp(-dt / 0.02)
     np.testing.assert_allclose(ctrl.motor_thrust, start + alpha * (params.max_motor_thrust - start))
     for _ in range(200):
-        ctrl.step(cmd, np.zeros((1, 3)))
+        ctrl.body_wrench(cmd, np.zeros((1, 3)))
     np.testing.assert_allclose(ctrl.motor_thrust, params.max_motor_thrust, rtol=1e-6)
     ctrl.reset(np.array([0]))
     np.testing.assert_allclose(ctrl.motor_thrust, start)
@@ -110,8 +106,20 @@ def test_non_finite_actions_name_the_env_indices():
         check_actions_finite(a)
 
 
+def test_closed_form_mixer_inverts_the_allocation_matrix():
+    rng = np.random.default_rng(3)
+    motors = rng.uniform(0.5, 3.0, (20, 4))
+    thrust, torque = wrench_from_motors(motors, np.full((20, 1), RACER.arm_length),
+                                        np.full((20, 1), RACER.yaw_torque_coeff))
+    np.testing.assert_allclose(np.column_stack([thrust, torque]), motors @ mixer_matrix(RACER).T)
+    big = RACER.model_copy(update={"thrust_to_weight": 50.0})  # nothing clips
+    b = DroneDynamics(big, 20, 0.002).batch
+    np.testing.assert_allclose(mix(thrust, torque, b.arm, b.yaw_torque_coeff, b.idle_motor_thrust,
+                                   b.max_motor_thrust, airmode=False), motors)
+
+
 def test_presets():
-    assert set(PRESETS) == {"racer", "crazyflie"}
+    assert set(PRESETS) == {"racer", "crazyflie", "aigp"}
     assert RACER.mass == 0.85 and RACER.thrust_to_weight == 3.3
     assert CRAZYFLIE.mass == 0.027 and CRAZYFLIE.inertia == (1.4e-5, 1.4e-5, 2.17e-5)
     with pytest.raises(IcarusUserError, match="did you mean 'racer'"):

@@ -1,0 +1,80 @@
+"""``DroneBatch``: the numeric fields of a drone, one row per env.
+
+``DroneParams`` is the validated, human-facing model of one drone; the
+dynamics read a batch of its numbers with the env index first, so envs can
+fly different drones (domain randomization draws rows; today every row is
+the nominal drone). Shapes: ``(N, 1)`` for scalars (they broadcast against
+``(N, 4)`` motors and ``(N, 3)`` axes), ``(N, 3)`` for per-axis figures.
+The structural choices (rate-controller kind, airmode) are one per batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ..drone import DroneParams
+
+
+@dataclass
+class DroneBatch:
+    mass: np.ndarray  # (N, 1) kg
+    inertia: np.ndarray  # (N, 3) kg m^2, principal
+    arm: np.ndarray  # (N, 1) m, centre to motor
+    yaw_torque_coeff: np.ndarray  # (N, 1) m
+    max_motor_thrust: np.ndarray  # (N, 1) N
+    idle_motor_thrust: np.ndarray  # (N, 1) N
+    motor_tau_up: np.ndarray  # (N, 1) s
+    motor_tau_down: np.ndarray  # (N, 1) s
+    rate_latency: np.ndarray  # (N, 1) s
+    thrust_latency: np.ndarray  # (N, 1) s
+    rate_p: np.ndarray  # (N, 3) 1/s
+    rate_i: np.ndarray  # (N, 3) 1/s^2
+    rate_d: np.ndarray  # (N, 3) dimensionless
+    rate_i_limit: np.ndarray  # (N, 1) rad
+    rate_d_cutoff_hz: np.ndarray  # (N, 1) Hz
+    drag_linear: np.ndarray  # (N, 3) 1/s, body frame, mass-normalized
+    drag_quadratic: np.ndarray  # (N, 3) 1/m, body frame, mass-normalized
+    rate_controller: str = "first_order"
+    airmode: bool = False
+
+    @classmethod
+    def from_params(cls, params: DroneParams, num: int) -> DroneBatch:
+        """``num`` rows, each the drone ``params``."""
+
+        def col(value: float) -> np.ndarray:
+            return np.full((num, 1), float(value))
+
+        def axes(value: tuple[float, float, float]) -> np.ndarray:
+            return np.tile(np.asarray(value, dtype=np.float64), (num, 1))
+
+        return cls(
+            mass=col(params.mass),
+            inertia=axes(params.inertia),
+            arm=col(params.arm_length),
+            yaw_torque_coeff=col(params.yaw_torque_coeff),
+            max_motor_thrust=col(params.max_motor_thrust),
+            idle_motor_thrust=col(params.idle_motor_thrust),
+            motor_tau_up=col(params.motor_time_constant),
+            motor_tau_down=col(params.motor_time_constant_falling),
+            rate_latency=col(params.command_latency),
+            thrust_latency=col(params.thrust_delay),
+            rate_p=axes(params.rate_gain),
+            rate_i=axes(params.rate_integral_gain),
+            rate_d=axes(params.rate_derivative_gain),
+            rate_i_limit=col(params.rate_integral_limit),
+            rate_d_cutoff_hz=col(params.rate_derivative_cutoff_hz),
+            drag_linear=axes(params.drag_linear),
+            drag_quadratic=axes(params.drag_quadratic),
+            rate_controller=params.rate_controller,
+            airmode=params.airmode,
+        )
+
+    @property
+    def num(self) -> int:
+        return self.mass.shape[0]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if isinstance(getattr(self, f.name), np.ndarray)}

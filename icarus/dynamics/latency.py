@@ -1,0 +1,50 @@
+"""Command latency: a per-drone queue at the physics rate.
+
+A command written at physics step ``k`` reaches the controller at step
+``k + d``, ``d = round(latency / physics_dt)`` (each channel of each drone
+its own ``d``: body rates and thrust can lag differently). Until a drone has
+``d`` commands in its queue the controller sees the reset command (hover
+thrust, zero rates): the drone "was hovering" before its episode began.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def delay_steps(latency: np.ndarray, dt: float) -> np.ndarray:
+    """(N,) whole physics steps nearest to ``latency`` (s), halves rounded up."""
+    return np.floor(np.asarray(latency, dtype=np.float64).reshape(-1) / dt + 0.5 + 1e-9).astype(
+        np.int64
+    )
+
+
+class CommandQueue:
+    """Ring buffer of (N, 4) CTBR commands; column 0 (thrust) and 1:4 (rates) delayed apart."""
+
+    def __init__(self, thrust_delay: np.ndarray, rate_delay: np.ndarray, idle: np.ndarray):
+        self.thrust_delay = np.asarray(thrust_delay, dtype=np.int64)
+        self.rate_delay = np.asarray(rate_delay, dtype=np.int64)
+        n = self.thrust_delay.size
+        self.length = int(max(self.thrust_delay.max(), self.rate_delay.max())) + 1
+        self.idle = np.asarray(idle, dtype=np.float64)  # (N, 4) the reset command
+        self.buffer = np.broadcast_to(self.idle, (self.length, n, 4)).copy()
+        self.head = 0
+        self._rows = np.arange(n)
+        self._out = np.empty((n, 4))
+
+    @property
+    def active(self) -> bool:
+        return self.length > 1
+
+    def reset(self, env_ids: np.ndarray) -> None:
+        self.buffer[:, env_ids] = self.idle[env_ids]
+
+    def push_pop(self, command: np.ndarray) -> np.ndarray:
+        """Write this step's command; return what each drone's controller sees now."""
+        self.head = (self.head + 1) % self.length
+        self.buffer[self.head] = command
+        out = self._out
+        out[:, 0] = self.buffer[(self.head - self.thrust_delay) % self.length, self._rows, 0]
+        out[:, 1:] = self.buffer[(self.head - self.rate_delay) % self.length, self._rows, 1:]
+        return out

@@ -1,0 +1,126 @@
+"""``DroneDynamics``: the whole drone model for a batch of drones, at the physics rate."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..drone import DroneParams
+from ..errors import IcarusUserError
+from ..state import GRAVITY
+from .batch import DroneBatch
+from .drag import drag_accel_body
+from .latency import CommandQueue, delay_steps
+from .mixer import mix, wrench_from_motors
+from .motors import lag_factor, motor_step
+from .rate import PidRateLoop, gyroscopic_torque
+
+
+class DroneDynamics:
+    """CTBR command -> latency -> rate loop -> mixer -> motors -> force and torque, plus drag.
+
+    One instance per engine backend, stepped at the physics rate ``dt``:
+    ``step`` takes the CTBR command and the state of every drone and returns
+    the world-frame force (thrust plus drag, at the centre of mass) and
+    torque to apply for one physics step. It also averages the specific
+    force (thrust plus drag over mass, body frame) since ``begin_period``:
+    what an accelerometer reads over a control period.
+    """
+
+    def __init__(self, params: DroneParams, num_envs: int, dt: float,
+                 batch: DroneBatch | None = None):
+        if not dt > 0:
+            raise IcarusUserError(f"controller time step must be > 0 s, got {dt}")
+        self.params = params
+        self.num_envs = num_envs
+        self.dt = dt
+        b = DroneBatch.from_params(params, num_envs) if batch is None else batch
+        self.batch = b
+        self.pid = b.rate_controller == "pid"
+        self.airmode = b.airmode
+        self._accel_to_torque = b.inertia  # tau = J alpha (+ gyroscopic term)
+        self._alpha_up = lag_factor(b.motor_tau_up, dt)
+        self._alpha_down = lag_factor(b.motor_tau_down, dt)
+        self.lagged = bool((self._alpha_up < 1).any() or (self._alpha_down < 1).any())
+        self.dragged = bool(b.drag_linear.any() or b.drag_quadratic.any())
+        hover = np.clip(b.mass * GRAVITY / 4.0, b.idle_motor_thrust, b.max_motor_thrust)
+        self._hover_motor = np.broadcast_to(hover, (num_envs, 4)).copy()
+        self.motor_thrust = self._hover_motor.copy()
+        idle_command = np.zeros((num_envs, 4))
+        idle_command[:, 0] = GRAVITY
+        self.queue = CommandQueue(delay_steps(b.thrust_latency, dt),
+                                  delay_steps(b.rate_latency, dt), idle_command)
+        self.rate_loop = PidRateLoop(num_envs, dt, b.rate_d_cutoff_hz) if self.pid else None
+        self._specific_force_sum = np.zeros((num_envs, 3))
+        self._substeps = 0
+
+    # --- per-drone state -----------------------------------------------------------------
+
+    def reset(self, env_ids: np.ndarray, omega_body: np.ndarray | None = None) -> None:
+        """Drones ``env_ids`` restart: motors at hover thrust, queue and integrators cleared."""
+        self.motor_thrust[env_ids] = self._hover_motor[env_ids]
+        self.queue.reset(env_ids)
+        if self.rate_loop is not None:
+            omega = 0.0 if omega_body is None else omega_body
+            self.rate_loop.reset(env_ids, omega)
+
+    def begin_period(self) -> None:
+        """Start averaging the specific force anew (call at the start of a control period)."""
+        self._specific_force_sum[:] = 0.0
+        self._substeps = 0
+
+    def mean_specific_force(self) -> np.ndarray:
+        """(N, 3) mean of (thrust + drag) / m over the substeps since ``begin_period``, body."""
+        return self._specific_force_sum / max(self._substeps, 1)
+
+    # --- the chain --------------------------------------------------------------------------
+
+    def motor_setpoints(self, command: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
+        """(N, 4) motor thrust setpoints (N) for the CTBR ``command`` the controller sees."""
+        b = self.batch
+        if self.pid:
+            accel = self.rate_loop.accel(command[:, 1:], omega_body, b.rate_p, b.rate_i,
+                                         b.rate_d, b.rate_i_limit)
+        else:
+            accel = b.rate_p * (command[:, 1:] - omega_body)
+        torque = self._accel_to_torque * accel + gyroscopic_torque(omega_body, b.inertia)
+        thrust = command[:, 0] * b.mass[:, 0]
+        return mix(thrust, torque, b.arm, b.yaw_torque_coeff, b.idle_motor_thrust,
+                   b.max_motor_thrust, self.airmode)
+
+    def step_motors(self, command: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
+        """Advance latency and motors one physics step; (N, 4) motor thrusts now (N)."""
+        if self.queue.active:
+            command = self.queue.push_pop(command)
+        setpoint = self.motor_setpoints(command, omega_body)
+        if self.lagged:
+            motor_step(self.motor_thrust, setpoint, self._alpha_up, self._alpha_down)
+        else:
+            self.motor_thrust[:] = setpoint
+        return self.motor_thrust
+
+    def body_wrench(self, command: np.ndarray, omega_body: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """One physics step of the motors: (N,) thrust (N) and (N, 3) body torque (N m)."""
+        motors = self.step_motors(command, omega_body)
+        return wrench_from_motors(motors, self.batch.arm, self.batch.yaw_torque_coeff)
+
+    def step(self, command: np.ndarray, rotmat: np.ndarray, velocity_world: np.ndarray,
+             omega_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One physics step: (N, 3) world force (N) at the centre of mass, (N, 3) world torque.
+
+        ``rotmat`` (N, 3, 3) body -> world, ``velocity_world`` (N, 3) m/s,
+        ``omega_body`` (N, 3) rad/s: the state at the start of the step.
+        """
+        thrust, torque_body = self.body_wrench(command, omega_body)
+        mass = self.batch.mass[:, 0]
+        torque_world = np.einsum("nij,nj->ni", rotmat, torque_body)
+        self._substeps += 1
+        if not self.dragged:
+            self._specific_force_sum[:, 2] += thrust / mass
+            return rotmat[:, :, 2] * thrust[:, None], torque_world
+        velocity_body = np.einsum("nji,nj->ni", rotmat, velocity_world)
+        accel_body = drag_accel_body(velocity_body, self.batch.drag_linear,
+                                     self.batch.drag_quadratic)
+        accel_body[:, 2] += thrust / mass
+        self._specific_force_sum += accel_body
+        return np.einsum("nij,nj->ni", rotmat, accel_body * mass[:, None]), torque_world
