@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
+from .drone import AIGP, RACER, DroneParams
 from .observation import OBS_DIM
 
 NUM_ENVS = (1, 16, 64, 256)
@@ -86,10 +87,11 @@ def _hover_like_actions(env, rng: np.random.Generator) -> np.ndarray:
 
 
 def bench_stepping(backend: str, num_envs: int, mode: str, physics_hz: int, control_hz: int,
-                   min_time: float = 0.3, repeats: int = 3, block: int = 20) -> float:
+                   min_time: float = 0.3, repeats: int = 3, block: int = 20,
+                   drone: DroneParams = RACER) -> float:
     from . import make_env
 
-    overrides = {"physics_hz": physics_hz, "control_hz": control_hz}
+    overrides = {"physics_hz": physics_hz, "control_hz": control_hz, "drone": drone}
     rng = np.random.default_rng(0)
     if mode == "batched":
         env = make_env(backend, "circle-8", num_envs=num_envs, seed=0, **overrides)
@@ -123,6 +125,36 @@ def bench_stepping(backend: str, num_envs: int, mode: str, physics_hz: int, cont
     finally:
         for env in envs:
             env.close()
+
+
+def ideal_version(drone: DroneParams) -> DroneParams:
+    """The same airframe with every effect of the drone model off (the ideal model)."""
+    return drone.model_copy(update={
+        "name": f"{drone.name}-ideal", "motor_time_constant": 0.0,
+        "motor_time_constant_down": None, "idle_thrust_fraction": 0.0, "airmode": False,
+        "command_latency": 0.0, "thrust_latency": None, "rate_controller": "first_order",
+        "rate_integral_gain": (0.0, 0.0, 0.0), "rate_derivative_gain": (0.0, 0.0, 0.0),
+        "drag_linear": (0.0, 0.0, 0.0), "drag_quadratic": (0.0, 0.0, 0.0),
+    })
+
+
+def bench_drone_cost(backend: str = "mujoco", num_envs: int = 256, drone: DroneParams = AIGP,
+                     min_time: float = 0.3, repeats: int = 3) -> dict[str, Any]:
+    """Env-step time of the full drone model against the ideal one, same airframe, side by
+    side: the two are timed in alternation, repeat by repeat, so load changes hit both."""
+    ideal = ideal_version(drone)
+    rates: dict[str, list[float]] = {"ideal": [], "full": []}
+    for _ in range(repeats):
+        for key, params in (("ideal", ideal), ("full", drone)):
+            rates[key].append(bench_stepping(backend, num_envs, "batched", 500, 50,
+                                             min_time=min_time, repeats=1, drone=params))
+    ideal_rate, full_rate = statistics.median(rates["ideal"]), statistics.median(rates["full"])
+    return {
+        "backend": backend, "num_envs": num_envs, "physics_hz": 500, "control_hz": 50,
+        "drone": drone.name, "effects": drone.effects(),
+        "ideal_env_steps_per_s": ideal_rate, "full_env_steps_per_s": full_rate,
+        "cost_ratio": ideal_rate / full_rate,  # full step time / ideal step time
+    }
 
 
 class NullVecEnv(VecEnv):
@@ -212,7 +244,8 @@ def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> d
 
 def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
               rates: tuple[tuple[int, int], ...] = RATES, sb3: bool = True,
-              min_time: float = 0.3, repeats: int = 3,
+              min_time: float = 0.3, repeats: int = 3, drone: DroneParams = RACER,
+              drone_cost: bool = True,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """All stepping figures for ``backends``, then the SB3 figure; the JSON of `icarus bench`."""
     results = []
@@ -221,7 +254,7 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
             for n in num_envs:
                 for mode in ("batched", "per_env"):
                     value = bench_stepping(backend, n, mode, physics_hz, control_hz,
-                                           min_time=min_time, repeats=repeats)
+                                           min_time=min_time, repeats=repeats, drone=drone)
                     row = {"backend": backend, "num_envs": n, "mode": mode,
                            "physics_hz": physics_hz, "control_hz": control_hz,
                            "env_steps_per_s": value}
@@ -229,7 +262,17 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
                     if progress:
                         progress(f"{backend:<9} {mode:<8} n={n:<4} {physics_hz}/{control_hz} Hz: "
                                  f"{value:>9,.0f} env-steps/s")
-    report: dict[str, Any] = {"machine": _machine(), "results": results}
+    report: dict[str, Any] = {"machine": _machine(), "drone": drone.name, "results": results}
+    if drone_cost:
+        cost_backend = "mujoco" if "mujoco" in backends else backends[0]
+        full = drone if drone.effects() else AIGP
+        report["drone_cost"] = cost = bench_drone_cost(cost_backend, drone=full,
+                                                       min_time=min_time, repeats=repeats)
+        if progress:
+            progress(f"drone model {cost['drone']} on {cost_backend}, 256 envs: ideal "
+                     f"{cost['ideal_env_steps_per_s']:,.0f}, full "
+                     f"{cost['full_env_steps_per_s']:,.0f} env-steps/s "
+                     f"({cost['cost_ratio']:.2f}x the step time)")
     if sb3:
         report["sb3"] = bench_sb3(repeats=repeats)
         if progress:
@@ -267,6 +310,9 @@ def targets(report: dict[str, Any]) -> list[tuple[str, float | None, float, bool
     if pb is not None:
         r = pb / GYM_PYBULLET_DRONES_HOVER
         out.append(("pybullet 64 envs vs gym-pybullet-drones (1,400/s)", r, 5.0, r >= 5.0))
+    if "drone_cost" in report:
+        r = report["drone_cost"]["cost_ratio"]
+        out.append(("full drone model step time vs ideal, 256 envs", r, 1.3, r <= 1.3))
     if "sb3" in report:
         r = report["sb3"]["ratio"]
         out.append(("sb3 ppo on mujoco env vs null env", r, 0.8, r >= 0.8))

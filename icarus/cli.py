@@ -36,6 +36,11 @@ app = typer.Typer(
 )
 tracks_app = typer.Typer(help="List built-in tracks, or show one.", invoke_without_command=True)
 app.add_typer(tracks_app, name="tracks")
+drones_app = typer.Typer(help="List the drone presets, or show one (or a drone file).",
+                         invoke_without_command=True)
+app.add_typer(drones_app, name="drones")
+
+DRONE_HELP = "Drone: a preset (see `icarus drones`) or a drone TOML file."
 
 console = Console()
 err_console = Console(stderr=True)
@@ -149,6 +154,56 @@ def tracks_show(
     console.print(table)
 
 
+@drones_app.callback()
+def drones(
+    ctx: typer.Context,
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """List the drone presets with their headline figures and the effects they model."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from .drone import PRESETS
+
+    if as_json:
+        typer.echo(json.dumps({name: p.to_dict() for name, p in PRESETS.items()}, indent=2))
+        return
+    table = Table("drone", "mass (kg)", "thrust/weight", "effects", "description")
+    for name, p in PRESETS.items():
+        table.add_row(name, f"{p.mass:g}", f"{p.thrust_to_weight:g}",
+                      ", ".join(p.effects()) or "ideal", p.description)
+    console.print(table)
+    console.print("Any other NAME is read as a drone TOML file; see docs/drones.md.")
+
+
+@drones_app.command("show")
+def drones_show(
+    name: Annotated[str, typer.Argument(help="Drone preset or drone TOML file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+    as_toml: Annotated[bool, typer.Option("--toml", help="Print as a drone file.")] = False,
+) -> None:
+    """Print every field of a drone (--toml: a file that loads back unchanged)."""
+    from .drone import resolve_drone
+
+    drone = resolve_drone(name)
+    if as_json:
+        typer.echo(drone.to_json())
+        return
+    if as_toml:
+        typer.echo(drone.to_toml(), nl=False)
+        return
+    console.print(f"[bold]{escape(drone.name)}[/bold]: {escape(drone.description)}")
+    table = Table("field", "value", "meaning")
+    for field, info in type(drone).model_fields.items():
+        if field in ("name", "description", "source"):
+            continue
+        table.add_row(field, escape(str(drone.to_dict().get(field, "-"))),
+                      escape(info.description or ""))
+    console.print(table)
+    console.print(f"effects on: {', '.join(drone.effects()) or 'none (ideal)'}")
+    if drone.source:
+        console.print(f"source: {escape(drone.source)}", highlight=False)
+
+
 @app.command("eval")
 def eval_cmd(
     policy: Annotated[str, typer.Option(help="'scripted', or a trained policy.")] = "scripted",
@@ -160,7 +215,7 @@ def eval_cmd(
     seed: Annotated[int, typer.Option(help="Seed of the start-pose noise.")] = 0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")] = None,
     config: Annotated[Path | None, typer.Option(help="TOML file; its [env] table is used.")] = None,
-    drone: Annotated[str | None, typer.Option(help="Drone preset: racer, crazyflie.")] = None,
+    drone: Annotated[str | None, typer.Option(help=DRONE_HELP)] = None,
     episode_time: Annotated[float | None, typer.Option(help="Time limit per episode, s.")] = None,
     random_start_gate: Annotated[
         bool | None, typer.Option(help="Start each episode at a random gate.")
@@ -214,7 +269,7 @@ def eval_cmd(
     report = summarize(
         results,
         {"policy": policy, "backend": backend, "track": track_obj.name, "seed": seed,
-         "drone": env_config.drone, "episode_time": env_config.episode_time},
+         "drone": env_config.drone_name, "episode_time": env_config.episode_time},
     )
     if json_out is not None:
         write_report(report, json_out)
@@ -278,6 +333,7 @@ def train(
     eval_episodes: Annotated[
         int | None, typer.Option(min=0, help="Episodes of the final report (default: 100).")
     ] = None,
+    drone: Annotated[str | None, typer.Option(help=DRONE_HELP + " Sets [env] drone.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar or table.")] = False,
 ) -> None:
     """Train a PPO pilot; the run directory gets config, TensorBoard logs, checkpoints,
@@ -296,9 +352,9 @@ def train(
                 f"--resume {resume} continues in its own directory; drop --out {out}"
             )
         out = resume
-        run_config = load_resume_config(resume, config, **flags)
+        run_config = load_resume_config(resume, config, {"drone": drone}, **flags)
     else:
-        run_config = load_run_config(config, **flags)
+        run_config = load_run_config(config, {"drone": drone}, **flags)
     t = run_config.train
     get_backend(t.backend)  # fail fast on names, before building anything
     get_track(t.track)
@@ -376,13 +432,19 @@ def check_backend(
     parity: Annotated[
         bool, typer.Option("--parity", help="Also compare an open-loop flight with MuJoCo.")
     ] = False,
+    drone: Annotated[
+        str, typer.Option(help=DRONE_HELP + " The backend is built with it and checked "
+                               "against the ICARUS reference model of it.")
+    ] = "racer",
 ) -> None:
     """Run the conformance suite on a backend: one line per check, exit 1 on any failure."""
     from .conformance import CHECKS, REQUIRED_CHECKS, run_check
+    from .drone import resolve_drone
     from .errors import did_you_mean
     from .registry import get_backend
 
     get_backend(name)
+    drone_params = resolve_drone(drone)
     names = list(only or REQUIRED_CHECKS)
     if parity and "parity" not in names:
         names.append("parity")
@@ -391,13 +453,14 @@ def check_backend(
             raise IcarusUserError(f"unknown check {check!r}{did_you_mean(check, CHECKS)}")
     failures = 0
     for check in names:
-        result = run_check(name, check)
+        result = run_check(name, check, drone_params)
         failures += not result.passed
         mark = "[green]PASS[/green]" if result.passed else "[red]FAIL[/red]"
         detail = f"  ({result.detail})" if result.detail else ""
         console.print(f"{mark} {result.name:<14} {result.figure}{detail}", highlight=False,
                       soft_wrap=True)
-    console.print(f"{len(names) - failures}/{len(names)} checks passed on backend {name!r}")
+    console.print(f"{len(names) - failures}/{len(names)} checks passed on backend {name!r} "
+                  f"with drone {drone_params.name!r}", highlight=False)
     if failures:
         raise typer.Exit(1)
 
@@ -417,11 +480,19 @@ def bench(
     min_time: Annotated[
         float, typer.Option(min=0.01, max=60, help="Seconds per timed repeat.")
     ] = 0.3,
+    drone: Annotated[str, typer.Option(help=DRONE_HELP)] = "racer",
+    drone_cost: Annotated[
+        bool, typer.Option(help="Also time the full drone model (every effect on) against the "
+                                "ideal one at 256 envs, side by side.")
+    ] = True,
 ) -> None:
     """Env-steps/s of every backend, batched and per-env, and of SB3 PPO on top."""
     from .bench import NUM_ENVS, plot_scaling, run_bench, targets
+    from .drone import resolve_drone
     from .evaluation import write_report
     from .registry import backend_names, get_backend
+
+    drone_params = resolve_drone(drone)
 
     names = backend or backend_names()
     for name in names:
@@ -430,11 +501,12 @@ def bench(
     if any(n < 1 for n in counts):
         raise IcarusUserError(f"--num-envs must be >= 1, got {list(counts)}")
     report = run_bench(names, counts, sb3=sb3, min_time=min_time, repeats=repeats,
+                       drone=drone_params, drone_cost=drone_cost,
                        progress=lambda line: console.print(line, highlight=False))
     console.print(f"peak memory {report['peak_memory_mb']:.0f} MB")
     for what, ratio, target, met in targets(report):
         mark = "[green]met[/green]" if met else "[red]NOT met[/red]"
-        console.print(f"{what}: {ratio:.1f}x (target {target:g}x) {mark}", highlight=False)
+        console.print(f"{what}: {ratio:.2f}x (target {target:g}x) {mark}", highlight=False)
     if json_out is not None:
         write_report(report, json_out)
         console.print(f"figures written to {json_out}")

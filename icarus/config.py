@@ -154,14 +154,18 @@ class RunConfig(BaseModel):
 
     def to_toml(self) -> str:
         """TOML that ``load_run_config`` reads back to the same config."""
-        return _to_toml(self.model_dump(mode="json", exclude_none=True))
+        from .files import write_toml
+
+        return write_toml(self.model_dump(mode="json", exclude_none=True))
 
 
 TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig}
 
 
-def load_run_config(config_file: Path | None = None, **flags: Any) -> RunConfig:
-    """Defaults < ``config_file``'s tables < ``flags`` (``[train]`` keys; None = not given)."""
+def load_run_config(config_file: Path | None = None, env_flags: dict[str, Any] | None = None,
+                    **flags: Any) -> RunConfig:
+    """Defaults < ``config_file``'s tables < flags: ``env_flags`` (``[env]`` keys, such as
+    ``drone``) and ``flags`` (``[train]`` keys); None means not given."""
     from .files import read_toml
 
     data: dict[str, Any] = {}
@@ -178,8 +182,9 @@ def load_run_config(config_file: Path | None = None, **flags: Any) -> RunConfig:
         if not isinstance(data.get(name, {}), dict):
             raise IcarusUserError(f"{config_file}: [{name}] must be a table")
         source = f"{config_file} [{name}]" if config_file is not None else name
-        if name == "train":
-            given = {k: v for k, v in flags.items() if v is not None}
+        if name in ("train", "env"):
+            given = {k: v for k, v in (flags if name == "train" else env_flags or {}).items()
+                     if v is not None}
             table.update(given)
             if given:
                 source += " (with command-line options)"
@@ -188,33 +193,3 @@ def load_run_config(config_file: Path | None = None, **flags: Any) -> RunConfig:
         except ValidationError as exc:
             raise IcarusUserError(format_validation_error(exc, source)) from None
     return RunConfig(**tables)
-
-
-def _to_toml(data: dict[str, Any]) -> str:
-    """A small TOML writer for nested dicts of scalars and lists of scalars."""
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-    lines: list[str] = []
-
-    def table(prefix: str, d: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
-        nested = {k: v for k, v in d.items() if isinstance(v, dict)}
-        if prefix:
-            lines.append(f"[{prefix}]")
-        lines.extend(f"{k} = {value(v)}" for k, v in scalars.items())
-        lines.append("")
-        for k, v in nested.items():
-            table(f"{prefix}.{k}" if prefix else k, v)
-
-    table("", data)
-    return "\n".join(lines).lstrip("\n")

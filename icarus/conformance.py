@@ -1,9 +1,16 @@
 """The backend conformance suite, shared by `icarus check-backend` and the tests.
 
-Each check builds the envs it needs from a backend name, measures one
-property of the contract and returns a ``CheckResult`` with the measured
-figure. ``tests/test_contract.py`` runs every check on every registered
-backend, so a new backend gets the whole suite by being registered.
+Each check builds the envs it needs from a backend name and a drone (the
+drone the backend is built with: for an engine backend the truth, for a
+simulator with its own airframe the drone file that claims to describe it),
+measures one property of the contract and returns a ``CheckResult`` with the
+measured figure. The physics checks (``free_fall``, ``rate_step``) expect
+what the ICARUS reference model of that drone does
+(``icarus.dynamics.reference``: idle thrust, drag, motor lag, latency and the
+rate loop included), so a backend described by a correct drone file passes
+and a wrong description fails with the measured figure.
+``tests/test_contract.py`` runs every check on every registered backend, so a new
+backend gets the whole suite by being registered.
 """
 
 from __future__ import annotations
@@ -14,7 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .control import command_to_action
+from .control import action_to_command, command_to_action
+from .drone import RACER, DroneParams
+from .dynamics.reference import simulate
 from .env import DroneRacingEnv
 from .observation import OBS_DIM, OBS_LAYOUT
 from .state import GRAVITY
@@ -29,11 +38,11 @@ class CheckResult:
     detail: str = ""
 
 
-def _make(backend: str, track: str | Track = "straight-3", num_envs: int = 1, seed: int = 0,
-          **overrides) -> DroneRacingEnv:
+def _make(backend: str, drone: DroneParams, track: str | Track = "straight-3", num_envs: int = 1,
+          seed: int = 0, **overrides) -> DroneRacingEnv:
     from . import make_env
 
-    quiet = {"start_position_noise": 0.0, "start_yaw_noise": 0.0}
+    quiet = {"start_position_noise": 0.0, "start_yaw_noise": 0.0, "drone": drone}
     quiet.update(overrides)
     return make_env(backend, track, num_envs=num_envs, seed=seed, **quiet)
 
@@ -44,9 +53,9 @@ def _hover_actions(env: DroneRacingEnv) -> np.ndarray:
     return actions
 
 
-def check_spaces(backend: str) -> CheckResult:
+def check_spaces(backend: str, drone: DroneParams = RACER) -> CheckResult:
     """Spaces, dtypes and shapes of reset and step."""
-    env = _make(backend, num_envs=3)
+    env = _make(backend, drone, num_envs=3)
     problems = []
     if env.single_observation_space.shape != (OBS_DIM,):
         problems.append(f"single obs space {env.single_observation_space.shape}")
@@ -72,10 +81,10 @@ def check_spaces(backend: str) -> CheckResult:
     return CheckResult("spaces", not problems, f"obs {obs.shape} {obs.dtype}", "; ".join(problems))
 
 
-def check_masked_reset(backend: str) -> CheckResult:
+def check_masked_reset(backend: str, drone: DroneParams = RACER) -> CheckResult:
     """Resetting some envs leaves the others exactly where they were, and flying on as if
     nothing happened (compared with a twin env that was not reset)."""
-    env, twin = (_make(backend, num_envs=4, start_position_noise=0.2) for _ in range(2))
+    env, twin = (_make(backend, drone, num_envs=4, start_position_noise=0.2) for _ in range(2))
     env.reset(seed=1)
     twin.reset(seed=1)
     rng = np.random.default_rng(0)
@@ -113,11 +122,11 @@ def check_masked_reset(backend: str) -> CheckResult:
     return CheckResult("masked_reset", ok, figure)
 
 
-def check_determinism(backend: str) -> CheckResult:
+def check_determinism(backend: str, drone: DroneParams = RACER) -> CheckResult:
     """Same seed, same actions: identical observations."""
     runs = []
     for _ in range(2):
-        env = _make(backend, num_envs=3, start_position_noise=0.2, start_yaw_noise=0.3)
+        env = _make(backend, drone, num_envs=3, start_position_noise=0.2, start_yaw_noise=0.3)
         obs, _ = env.reset(seed=123)
         rng = np.random.default_rng(7)
         trace = [obs]
@@ -127,7 +136,7 @@ def check_determinism(backend: str) -> CheckResult:
         runs.append(np.stack(trace))
         env.close()
     diff = float(np.abs(runs[0] - runs[1]).max())
-    other = _make(backend, num_envs=3, start_position_noise=0.2)
+    other = _make(backend, drone, num_envs=3, start_position_noise=0.2)
     differs = not np.array_equal(other.reset(seed=124)[0], runs[0][0])
     other.close()
     return CheckResult("determinism", diff == 0.0 and differs,
@@ -135,9 +144,9 @@ def check_determinism(backend: str) -> CheckResult:
                        "" if differs else "a different seed gave the same start")
 
 
-def check_hover(backend: str) -> CheckResult:
+def check_hover(backend: str, drone: DroneParams = RACER) -> CheckResult:
     """The hover command holds altitude within 5 cm over 2 s; IMU reads +g on body z."""
-    env = _make(backend)
+    env = _make(backend, drone)
     obs, _ = env.reset(seed=0)
     z0 = float(obs[0, 2])
     worst = 0.0
@@ -150,45 +159,67 @@ def check_hover(backend: str) -> CheckResult:
     return CheckResult("hover", ok, f"max altitude error {100 * worst:.2f} cm, IMU z {imu_z:.2f}")
 
 
-def check_free_fall(backend: str) -> CheckResult:
-    """Zero thrust: the drone falls at g (within 2 %) and the IMU reads about 0."""
-    env = _make(backend, track="straight-3")
-    obs, _ = env.reset(seed=0)
-    actions = np.zeros((1, 4), dtype=np.float32)
-    actions[:, 0] = -1.0  # zero collective thrust
-    t_fall = 0.4
-    z0, vz0 = float(obs[0, 2]), float(obs[0, 5])
-    steps = int(round(t_fall * env.config.control_hz))
-    for _ in range(steps):
-        obs, *_ = env.step(actions)
-    t = steps / env.config.control_hz
-    measured = -2.0 * (float(obs[0, 2]) - z0 - vz0 * t) / t**2
-    imu = float(np.linalg.norm(obs[0, OBS_LAYOUT["imu_specific_force"]]))
-    env.close()
-    err = abs(measured - GRAVITY) / GRAVITY
-    return CheckResult("free_fall", err < 0.02 and imu < 0.2,
-                       f"g measured {measured:.3f} m/s^2 ({100 * err:.2f} %), |IMU| {imu:.3f}")
+def _reference_flight(env: DroneRacingEnv, actions: np.ndarray):
+    """Fly (T, 4) ``actions`` on ``env`` (one drone) and the reference model from the same start.
 
-
-def check_rate_step(backend: str) -> CheckResult:
-    """A roll-rate step is tracked with the rate loop's time constant 1/Kp."""
-    env = _make(backend)
+    Returns the backend's observations (T, 39) and the reference flight."""
     env.reset(seed=0)
-    drone = env.drone
-    rate = 0.3 * drone.max_body_rate[0]
-    command = np.array([[GRAVITY, rate, 0.0, 0.0]])
-    actions = command_to_action(command, drone).astype(np.float32)
-    tau = 1.0 / drone.rate_gain[0]
-    dt = env.control_dt
-    worst = 0.0
-    for k in range(1, 4):
-        obs, *_ = env.step(actions)
-        expected = rate * (1.0 - np.exp(-k * dt / tau))
-        worst = max(worst, abs(float(obs[0, OBS_LAYOUT["angular_velocity"]][0]) - expected))
+    start = env.physics_state()
+    observations = []
+    for k in range(actions.shape[0]):
+        obs, *_ = env.step(actions[k:k + 1])
+        observations.append(obs[0].astype(np.float64))
+    commands = action_to_command(actions.astype(np.float64), env.drone)
+    reference = simulate(env.drone, commands, start, env.config.physics_hz, env.config.control_hz)
+    return np.array(observations), reference
+
+
+def check_free_fall(backend: str, drone: DroneParams = RACER) -> CheckResult:
+    """Zero thrust command: the drone falls as the reference model of its drone does (idle
+    thrust and drag included) within 2 % of g, and the IMU reads what it predicts (0 for an
+    ideal drone in free fall)."""
+    env = _make(backend, drone, track="straight-3")
+    t_fall = 0.4
+    steps = int(round(t_fall * env.config.control_hz))
+    actions = np.zeros((steps, 4), dtype=np.float32)
+    actions[:, 0] = -1.0  # zero collective thrust
+    obs, reference = _reference_flight(env, actions)
     env.close()
-    return CheckResult("rate_step", bool(worst < 0.1 * rate),
-                       f"max deviation from 1-exp(-t/{1000 * tau:.0f} ms) {worst:.3f} rad/s "
-                       f"(step {rate:.1f} rad/s)")
+    t = steps * env.control_dt
+    z = reference.states.position[:, 0, 2]
+    expected = -2.0 * (z[-1] - z[0]) / t**2  # mean downward acceleration, m/s^2
+    measured = -2.0 * (obs[-1, 2] - z[0]) / t**2
+    imu = obs[-1, OBS_LAYOUT["imu_specific_force"]]
+    imu_expected = reference.specific_force[-1, 0]
+    err = abs(measured - expected) / GRAVITY
+    imu_err = float(np.linalg.norm(imu - imu_expected))
+    return CheckResult(
+        "free_fall", err < 0.02 and imu_err < 0.2,
+        f"fall {measured:.3f} m/s^2 (reference {expected:.3f}, {100 * err:.2f} % of g), "
+        f"|IMU - reference| {imu_err:.3f} m/s^2",
+    )
+
+
+def check_rate_step(backend: str, drone: DroneParams = RACER) -> CheckResult:
+    """A roll-rate step is tracked as the reference model of the drone predicts (its rate loop,
+    motor lag and latency): within 10 % of the step at every control step of 0.2 s."""
+    env = _make(backend, drone)
+    rate = 0.3 * drone.max_body_rate[0]
+    steps = int(round(0.2 * env.config.control_hz))
+    command = np.tile([GRAVITY, rate, 0.0, 0.0], (steps, 1))
+    actions = command_to_action(command, drone).astype(np.float32)
+    obs, reference = _reference_flight(env, actions)
+    env.close()
+    measured = obs[:, OBS_LAYOUT["angular_velocity"]][:, 0]
+    expected = reference.states.angular_velocity[1:, 0, 0]
+    worst = float(np.abs(measured - expected).max())
+    half = int(np.argmax(expected >= 0.5 * rate)) if (expected >= 0.5 * rate).any() else -1
+    rise = f"{1000 * (half + 1) * env.control_dt:.0f} ms" if half >= 0 else "never"
+    return CheckResult(
+        "rate_step", bool(worst < 0.1 * rate),
+        f"max deviation from the reference {worst:.3f} rad/s (step {rate:.1f} rad/s; "
+        f"reference reaches half of it by {rise})",
+    )
 
 
 def _fly(env: DroneRacingEnv, pilot: Callable[[np.ndarray], np.ndarray], max_steps: int):
@@ -200,11 +231,11 @@ def _fly(env: DroneRacingEnv, pilot: Callable[[np.ndarray], np.ndarray], max_ste
     return info
 
 
-def check_gate_flags(backend: str) -> CheckResult:
+def check_gate_flags(backend: str, drone: DroneParams = RACER) -> CheckResult:
     """Scripted flights: through the gates = passes; into the frame = crash; beside = nothing."""
     from .policies.scripted import ScriptedPilot
 
-    env = _make(backend, track="straight-3")
+    env = _make(backend, drone, track="straight-3")
     pilot = ScriptedPilot(env.drone)
     info = _fly(env, pilot, 1500)
     through = (int(info["gates_passed"][0]), bool(info["success"][0]))
@@ -221,10 +252,10 @@ def check_gate_flags(backend: str) -> CheckResult:
     one_gate = Track(name="one-gate", gates=[Gate(position=(4.0, 0.0, 1.5))],
                      start_position=(0.0, 0.0, 1.5), arena_min=(-3, -5, 0),
                      arena_max=(10, 5, 5))
-    env = _make(backend, track=one_gate, episode_time=3.0)
+    env = _make(backend, drone, track=one_gate, episode_time=3.0)
     frame = _fly(env, offset_pilot(0.55), 300)  # aims at the middle of the frame band
     env.close()
-    env = _make(backend, track=one_gate, episode_time=3.0)
+    env = _make(backend, drone, track=one_gate, episode_time=3.0)
     beside = _fly(env, offset_pilot(1.5), 300)  # aims 1.5 m beside the centre
     env.close()
     ok = (
@@ -240,10 +271,11 @@ def check_gate_flags(backend: str) -> CheckResult:
     )
 
 
-def check_robustness(backend: str, env_steps: int = 10_000) -> CheckResult:
+def check_robustness(backend: str, drone: DroneParams = RACER,
+                     env_steps: int = 10_000) -> CheckResult:
     """Random and extreme actions: no exception, no non-finite observation or reward."""
     num_envs = 16
-    env = _make(backend, num_envs=num_envs, random_start_gate=True, start_position_noise=0.3)
+    env = _make(backend, drone, num_envs=num_envs, random_start_gate=True, start_position_noise=0.3)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     bad = 0
@@ -268,11 +300,12 @@ def check_robustness(backend: str, env_steps: int = 10_000) -> CheckResult:
                        f"{steps * num_envs / elapsed:.0f} env-steps/s")
 
 
-def check_parity(backend: str, reference: str = "mujoco") -> CheckResult:
+def check_parity(backend: str, drone: DroneParams = RACER,
+                 reference: str = "mujoco") -> CheckResult:
     """An open-loop flight agrees with the reference engine within the stated tolerance."""
     from .parity import compare_backends
 
-    result = compare_backends(reference, backend)
+    result = compare_backends(reference, backend, drone=drone)
     ok, problems = result.within()
     at = result.at(1.0)
     return CheckResult(
@@ -283,7 +316,7 @@ def check_parity(backend: str, reference: str = "mujoco") -> CheckResult:
     )
 
 
-CHECKS: dict[str, Callable[[str], CheckResult]] = {
+CHECKS: dict[str, Callable[[str, DroneParams], CheckResult]] = {
     "spaces": check_spaces,
     "masked_reset": check_masked_reset,
     "determinism": check_determinism,
@@ -300,9 +333,9 @@ OPTIONAL_CHECKS = frozenset({"parity"})
 REQUIRED_CHECKS = [name for name in CHECKS if name not in OPTIONAL_CHECKS]
 
 
-def run_check(backend: str, name: str) -> CheckResult:
+def run_check(backend: str, name: str, drone: DroneParams = RACER) -> CheckResult:
     """Run one check; an exception is a failed check with the error as detail."""
     try:
-        return CHECKS[name](backend)
+        return CHECKS[name](backend, drone)
     except Exception as exc:  # a conformance failure, reported, not raised
         return CheckResult(name, False, "raised", f"{type(exc).__name__}: {exc}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -32,4 +33,13 @@ def write_toml(data: dict[str, Any]) -> str:
     ``read_toml`` reads it back to ``data``."""
     import tomli_w
 
-    return tomli_w.dumps(data)
+    # tomli-w puts every array element on a line of its own; arrays of plain scalars (vectors,
+    # gains) read better on one line. Strings are escaped by tomli-w (no raw newlines), and an
+    # element holding a bracket or brace is left as it is.
+    return _ONE_LINE_ARRAY.sub(
+        lambda m: "[" + ", ".join(x.strip().rstrip(",") for x in m.group(1).splitlines()) + "]",
+        tomli_w.dumps(data),
+    )
+
+
+_ONE_LINE_ARRAY = re.compile(r"\[\n((?:    [^\n\[\]{}]*,\n)+)\]")

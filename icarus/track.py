@@ -124,25 +124,12 @@ class Track(BaseModel):
         return TrackArrays.from_track(self)
 
     def to_toml(self) -> str:
-        """The track as TOML that ``load_track_file`` reads back."""
+        """The track as TOML that ``load_track_file`` reads back (the one TOML writer)."""
+        from .files import write_toml
 
-        def vec(v: tuple) -> str:
-            return "[" + ", ".join(repr(float(x)) for x in v) + "]"
-
-        lines = [
-            f"name = {self.name!r}".replace("'", '"'),
-            f"description = {self.description!r}".replace("'", '"'),
-            f'task = "{self.task}"',
-            f"start_position = {vec(self.start_position)}",
-            f"start_yaw = {self.start_yaw!r}",
-            f"arena_min = {vec(self.arena_min)}",
-            f"arena_max = {vec(self.arena_max)}",
-            f"laps = {self.laps}",
-        ]
-        for g in self.gates:
-            lines += ["", "[[gates]]", f"position = {vec(g.position)}", f"yaw = {g.yaw!r}",
-                      f"size = {g.size!r}", f"frame_width = {g.frame_width!r}"]
-        return "\n".join(lines) + "\n"
+        data = self.model_dump(mode="json")
+        data["gates"] = data.pop("gates")  # the [[gates]] array of tables after the scalars
+        return write_toml(data)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from pydantic import ValidationError
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from .config import RunConfig
+from .drone import resolve_drone
 from .errors import IcarusUserError, format_validation_error
 from .reward import COMPONENTS
 
@@ -299,7 +300,8 @@ class Run:
             "backend": c.train.backend,
             "steps": int(self.model.num_timesteps),
             "seed": c.train.seed,
-            "drone": c.env.drone,
+            "drone": c.env.drone_name,
+            "drone_params": resolve_drone(c.env.drone).to_dict(),
             "control_hz": c.env.control_hz,
         }
 
@@ -483,7 +485,8 @@ def prepare_out_dir(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def load_resume_config(run_dir: Path, config_file: Path | None, **flags: Any) -> RunConfig:
+def load_resume_config(run_dir: Path, config_file: Path | None,
+                       env_flags: dict[str, Any] | None = None, **flags: Any) -> RunConfig:
     """The run's saved config, then ``config_file`` and ``flags`` on top (e.g. more steps)."""
     from .config import TABLES, load_run_config
     from .files import read_toml
@@ -511,7 +514,7 @@ def load_resume_config(run_dir: Path, config_file: Path | None, **flags: Any) ->
     merged = run_dir / ".resume-config.toml"
     merged.write_text(text)
     try:
-        return load_run_config(merged, **flags)
+        return load_run_config(merged, env_flags, **flags)
     finally:
         merged.unlink(missing_ok=True)
 
@@ -677,7 +680,7 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     )
     report = summarize(results, {
         "policy": str(pilot_path), "backend": c.train.backend, "track": track, "seed": seed,
-        "drone": c.env.drone, "episode_time": c.env.episode_time,
+        "drone": c.env.drone_name, "episode_time": c.env.episode_time,
         "train_steps": int(run.model.num_timesteps), "train_wall_time_s": round(run.wall_time, 1),
         "curriculum": run.curriculum.state_dict() if run.curriculum else None,
     })

@@ -25,16 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from icarus.drone import get_preset
+from icarus.drone import DroneParams, resolve_drone
 from icarus.errors import IcarusUserError
 from icarus.observation import OBS_DIM, OBS_LAYOUT
 
 FORMAT_VERSION = 1
 
 
-def interface_meta(drone: str, control_hz: int) -> dict[str, Any]:
-    """What a pilot file promises about its inputs and outputs."""
-    params = get_preset(drone)
+def interface_meta(drone: str | dict | DroneParams, control_hz: int) -> dict[str, Any]:
+    """What a pilot file promises about its inputs and outputs (``drone``: a preset name, a
+    drone file, or the drone's fields as a run's config.toml carries them)."""
+    params = resolve_drone(drone)
     return {
         "format_version": FORMAT_VERSION,
         "obs_dim": OBS_DIM,
@@ -44,7 +45,8 @@ def interface_meta(drone: str, control_hz: int) -> dict[str, Any]:
             "thrust": f"(a0 + 1) / 2 * {params.max_collective_accel:.6g} m/s^2 (mass-normalized)",
             "body_rates": f"a[1:] * {list(params.max_body_rate)} rad/s (FLU roll, pitch, yaw)",
         },
-        "drone": drone,
+        "drone": params.name,
+        "drone_params": params.to_dict(),
         "control_hz": control_hz,
     }
 
@@ -82,7 +84,8 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
     return model, stats if stats.is_file() else None, meta
 
 
-def export_weights(run: Path, out: Path, drone: str = "racer", control_hz: int = 50) -> Path:
+def export_weights(run: Path, out: Path, drone: str | dict = "racer",
+                   control_hz: int = 50) -> Path:
     """Write the weights-only ``.npz`` pilot of ``run``."""
     from .sb3 import export_pilot
 
@@ -131,7 +134,8 @@ def _torch_actor(npz_path: Path):
     return Actor().eval(), meta
 
 
-def export_onnx(run: Path, out: Path, drone: str = "racer", control_hz: int = 50) -> Path:
+def export_onnx(run: Path, out: Path, drone: str | dict = "racer",
+                control_hz: int = 50) -> Path:
     """Write the pilot of ``run`` as an ONNX graph (via the weights-only export)."""
     import tempfile
 

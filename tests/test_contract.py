@@ -16,3 +16,53 @@ from icarus.registry import backend_names
 def test_backend_conforms(backend: str, check: str) -> None:
     result = run_check(backend, check)
     assert result.passed, f"{backend}/{check}: {result.figure} {result.detail}"
+
+
+@pytest.fixture(scope="module")
+def full_drone_file(tmp_path_factory):
+    """A drone file with every effect of the drone model on (the aigp preset's figures)."""
+    from icarus.drone import AIGP
+
+    assert set(AIGP.effects()) == {"drag", "motor lag", "idle thrust", "latency", "pid",
+                                   "airmode"}
+    path = tmp_path_factory.mktemp("drones") / "full.toml"
+    path.write_text(AIGP.model_copy(update={"name": "full"}).to_toml())
+    return path
+
+
+@pytest.mark.parametrize("check", ["hover", "free_fall", "rate_step", "gate_flags", "parity"])
+@pytest.mark.parametrize("backend", ["mujoco", "pybullet"])
+def test_backend_conforms_with_every_effect_on(backend, check, full_drone_file) -> None:
+    from icarus.drone import resolve_drone
+
+    drone = resolve_drone(str(full_drone_file))
+    result = run_check(backend, check, drone)
+    assert result.passed, f"{backend}/{check}: {result.figure} {result.detail}"
+
+
+def test_a_wrong_drone_file_fails_with_the_measured_figure(monkeypatch, full_drone_file):
+    from icarus import registry
+    from icarus.backends.mujoco import MujocoRaceEnv
+    from icarus.drone import resolve_drone
+
+    class NoIdleMujoco(MujocoRaceEnv):
+        """Its motors stop at zero command: the file's idle thrust is wrong for it."""
+
+        def physics_init(self) -> None:
+            super().physics_init()
+            self.dynamics.batch.idle_motor_thrust[:] = 0.0
+
+    class SlowLoopMujoco(MujocoRaceEnv):
+        """Its rate loop is half as fast as the file says."""
+
+        def physics_init(self) -> None:
+            super().physics_init()
+            self.dynamics.batch.rate_p[:] *= 0.5
+
+    monkeypatch.setitem(registry._extra_backends, "no-idle", NoIdleMujoco)
+    monkeypatch.setitem(registry._extra_backends, "slow-loop", SlowLoopMujoco)
+    drone = resolve_drone(str(full_drone_file))
+    fall = run_check("no-idle", "free_fall", drone)
+    assert not fall.passed and "reference" in fall.figure
+    step = run_check("slow-loop", "rate_step", drone)
+    assert not step.passed and "deviation" in step.figure

@@ -95,3 +95,68 @@ def test_interrupted_flight_is_an_error() -> None:
     falling = np.zeros((100, 4))  # no thrust for 2 s from 10 m: hits the ground
     with pytest.raises(IcarusUserError, match="ended at step"):
         compare_backends("mujoco", "pybullet", commands=falling)
+
+
+# --- parity with every effect of the drone model on ------------------------------------------
+
+def _full_drone():
+    """aigp (every effect on) with rotor drag: linear drag mostly in the rotor plane. Drag
+    that is the same on every axis is the same in every frame, and hides frame bugs."""
+    from icarus.drone import AIGP
+
+    return AIGP.model_copy(update={"name": "full", "drag_linear": (0.4, 0.4, 0.05),
+                                   "drag_quadratic": (0.03, 0.03, 0.1)})
+
+
+def test_parity_holds_with_every_effect_on() -> None:
+    result = compare_backends("mujoco", "pybullet", drone=_full_drone())
+    ok, problems = result.within()
+    assert ok, problems
+    a, _ = result.states
+    assert np.linalg.norm(a.velocity, axis=1).max() > 2.0  # fast enough for drag to matter
+
+
+class _WorldDragPybullet(PybulletRaceEnv):
+    """Injected bug: the drag computed from the world-frame velocity, applied in the world."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+        dynamics = self.dynamics
+        original = dynamics.step
+
+        def step(command, rotmat, velocity_world, omega_body):
+            identity = np.broadcast_to(np.eye(3), rotmat.shape)
+            force_world, torque_world = original(command, identity, velocity_world, omega_body)
+            thrust = force_world[:, 2] - (
+                -(dynamics.batch.drag_linear + dynamics.batch.drag_quadratic
+                  * np.abs(velocity_world)) * velocity_world)[:, 2] * dynamics.batch.mass[:, 0]
+            drag = force_world - np.column_stack([np.zeros_like(thrust), np.zeros_like(thrust),
+                                                  thrust])
+            torque = np.einsum("nij,nj->ni", rotmat, torque_world)
+            return rotmat[:, :, 2] * thrust[:, None] + drag, torque
+
+        dynamics.step = step
+
+
+class _DoubleLatencyPybullet(PybulletRaceEnv):
+    """Injected bug: the command delayed twice (once by the backend, once by the model)."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+        from icarus.dynamics.latency import CommandQueue
+
+        queue = self.dynamics.queue
+        extra = CommandQueue(queue.thrust_delay, queue.rate_delay, queue.idle)
+        original = self.dynamics.step
+
+        def step(command, *state):
+            return original(extra.push_pop(command).copy(), *state)
+
+        self.dynamics.step = step
+
+
+@pytest.mark.parametrize("broken", [_WorldDragPybullet, _DoubleLatencyPybullet])
+def test_parity_catches_drone_model_bugs(monkeypatch, broken) -> None:
+    monkeypatch.setitem(registry._extra_backends, "broken", broken)
+    ok, problems = compare_backends("mujoco", "broken", drone=_full_drone()).within()
+    assert not ok and problems, "the injected bug stayed inside the parity tolerance"

@@ -32,6 +32,9 @@ class CommandQueue:
         self.head = 0
         self._rows = np.arange(n)
         self._out = np.empty((n, 4))
+        # every drone with the same delays (no per-drone draws): plain slices, no gathers
+        self._uniform = bool((self.thrust_delay == self.thrust_delay[0]).all()
+                             and (self.rate_delay == self.rate_delay[0]).all())
 
     @property
     def active(self) -> bool:
@@ -45,6 +48,10 @@ class CommandQueue:
         self.head = (self.head + 1) % self.length
         self.buffer[self.head] = command
         out = self._out
+        if self._uniform:
+            out[:, 0] = self.buffer[(self.head - self.thrust_delay[0]) % self.length, :, 0]
+            out[:, 1:] = self.buffer[(self.head - self.rate_delay[0]) % self.length, :, 1:]
+            return out
         out[:, 0] = self.buffer[(self.head - self.thrust_delay) % self.length, self._rows, 0]
         out[:, 1:] = self.buffer[(self.head - self.rate_delay) % self.length, self._rows, 1:]
         return out

@@ -39,43 +39,65 @@ def mixer_matrix(params: DroneParams) -> np.ndarray:
     return np.stack([np.ones(4), a * SIGN_ROLL, a * SIGN_PITCH, k * SIGN_YAW])
 
 
+_MOTORS_TO_WRENCH = np.column_stack([np.ones(4), SIGN_ROLL, SIGN_PITCH, SIGN_YAW])  # (4, 4)
+
+
 def wrench_from_motors(motors: np.ndarray, arm: np.ndarray,
                        yaw_coeff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N,) collective thrust (N) and (N, 3) body torque (N m) of (N, 4) motor thrusts."""
+    sums = motors @ _MOTORS_TO_WRENCH
     a = arm / np.sqrt(2.0)
-    torque = np.empty((motors.shape[0], 3))
-    torque[:, 0:1] = a * (motors @ SIGN_ROLL)[:, None]
-    torque[:, 1:2] = a * (motors @ SIGN_PITCH)[:, None]
-    torque[:, 2:3] = yaw_coeff * (motors @ SIGN_YAW)[:, None]
-    return motors.sum(axis=1), torque
+    return sums[:, 0], sums[:, 1:] * np.concatenate([a, a, yaw_coeff], axis=1)
 
 
 def mix(thrust: np.ndarray, torque: np.ndarray, arm: np.ndarray, yaw_coeff: np.ndarray,
         f_min: np.ndarray, f_max: np.ndarray, airmode: bool) -> np.ndarray:
-    """(N, 4) motor setpoints in ``[f_min, f_max]`` for (N,) thrust and (N, 3) body torque."""
-    quarter_arm = 4.0 * arm / np.sqrt(2.0)
-    rp = (torque[:, 0:1] / quarter_arm) * SIGN_ROLL + (torque[:, 1:2] / quarter_arm) * SIGN_PITCH
-    yaw = torque[:, 2:3] / (4.0 * yaw_coeff)  # (N, 1)
-    collective = thrust[:, None] / 4.0
-    if not airmode:
-        return np.clip(collective + rp + yaw * SIGN_YAW, f_min, f_max)
-    span_range = f_max - f_min  # (N, 1)
-    # roll and pitch alone too much: scale them to the range (yaw is then what fits, often 0)
-    span_rp = rp.max(axis=1, keepdims=True) - rp.min(axis=1, keepdims=True)
-    rp = rp * np.minimum(1.0, span_range / np.maximum(span_rp, 1e-300))
-    # yaw: the largest share s in [0, 1] of it that keeps the spread inside the range. Only
-    # pairs of motors spinning opposite ways change spread with yaw (by 2 |yaw| s).
-    plus, minus = rp[:, _YAW_PLUS], rp[:, _YAW_MINUS]
-    worst = np.where(
-        yaw >= 0,
-        plus.max(axis=1, keepdims=True) - minus.min(axis=1, keepdims=True),
-        minus.max(axis=1, keepdims=True) - plus.min(axis=1, keepdims=True),
-    )
-    abs_yaw = np.abs(yaw)
-    share = np.clip((span_range - worst) / np.maximum(2.0 * abs_yaw, 1e-300), 0.0, 1.0)
-    differential = rp + (share * yaw) * SIGN_YAW
+    """(N, 4) motor setpoints in ``[f_min, f_max]`` for (N,) thrust and (N, 3) body torque.
+
+    ``arm``, ``yaw_coeff``, ``f_min``, ``f_max``: (N, 1). With airmode the X layout gives
+    the spreads in closed form: writing ``r``, ``p``, ``y`` for the roll, pitch and yaw
+    shares of one motor, the roll/pitch part of the four motors is ``(r-p, r+p, p-r, -r-p)``
+    (spread ``2 (|r| + |p|)``) and yaw adds ``(+y, -y, +y, -y)``. Airmode changes nothing
+    for a drone whose motors all fit, so it runs only when some drone's motors do not.
+    """
+    quarter_arm = (4.0 / np.sqrt(2.0)) * arm[:, 0]
+    r = torque[:, 0] / quarter_arm
+    p = torque[:, 1] / quarter_arm
+    y = torque[:, 2] / (4.0 * yaw_coeff[:, 0])
+    collective = thrust / 4.0
+    minus, plus = r - p, r + p
+    motors = _assemble(collective, minus, plus, y)
+    if airmode and ((motors < f_min).any() or (motors > f_max).any()):
+        minus, plus, y, collective = _airmode(minus, plus, y, collective, f_min[:, 0],
+                                              f_max[:, 0])
+        motors = _assemble(collective, minus, plus, y)
+    return np.minimum(np.maximum(motors, f_min, out=motors), f_max, out=motors)
+
+
+def _assemble(collective: np.ndarray, minus: np.ndarray, plus: np.ndarray,
+              y: np.ndarray) -> np.ndarray:
+    motors = np.empty((collective.shape[0], 4))
+    motors[:, 0] = collective + minus + y
+    motors[:, 1] = collective + plus - y
+    motors[:, 2] = collective - minus + y
+    motors[:, 3] = collective - plus - y
+    return motors
+
+
+def _airmode(minus: np.ndarray, plus: np.ndarray, y: np.ndarray, collective: np.ndarray,
+             lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Airmode's shares: collective shifted first, then yaw shrunk, then roll/pitch scaled."""
+    span_range = hi - lo
+    # roll and pitch alone too much: scale them down together to the range
+    # (their spread is 2 (|r| + |p|) = 2 max(|r - p|, |r + p|))
+    dm, dp = np.abs(minus), np.abs(plus)
+    scale = np.minimum(1.0, span_range / np.maximum(2.0 * np.maximum(dm, dp), 1e-300))
+    minus, plus, dm, dp = minus * scale, plus * scale, dm * scale, dp * scale
+    # yaw: the largest share of it that keeps the spread (|r-p| + |r+p| + 2 |y|) in range
+    room = np.maximum(span_range - dm - dp, 0.0)
+    y = y * np.minimum(room / np.maximum(2.0 * np.abs(y), 1e-300), 1.0)
     # the collective gives way first: shift it so every motor fits
-    low = f_min - differential.min(axis=1, keepdims=True)
-    high = f_max - differential.max(axis=1, keepdims=True)
-    collective = np.minimum(np.maximum(collective, low), high)
-    return np.clip(collective + differential, f_min, f_max)
+    top = np.maximum(dm + y, dp - y)
+    bottom = np.minimum(y - dm, -y - dp)
+    collective = np.minimum(np.maximum(collective, lo - bottom), hi - top)
+    return minus, plus, y, collective

@@ -12,7 +12,7 @@ from .drag import drag_accel_body
 from .latency import CommandQueue, delay_steps
 from .mixer import mix, wrench_from_motors
 from .motors import lag_factor, motor_step
-from .rate import PidRateLoop, gyroscopic_torque
+from .rate import PidRateLoop, gyroscopic_torque, inertia_cross_terms
 
 
 class DroneDynamics:
@@ -38,6 +38,7 @@ class DroneDynamics:
         self.pid = b.rate_controller == "pid"
         self.airmode = b.airmode
         self._accel_to_torque = b.inertia  # tau = J alpha (+ gyroscopic term)
+        self._inertia_cross = inertia_cross_terms(b.inertia)
         self._alpha_up = lag_factor(b.motor_tau_up, dt)
         self._alpha_down = lag_factor(b.motor_tau_down, dt)
         self.lagged = bool((self._alpha_up < 1).any() or (self._alpha_down < 1).any())
@@ -82,7 +83,8 @@ class DroneDynamics:
                                          b.rate_d, b.rate_i_limit)
         else:
             accel = b.rate_p * (command[:, 1:] - omega_body)
-        torque = self._accel_to_torque * accel + gyroscopic_torque(omega_body, b.inertia)
+        torque = self._accel_to_torque * accel + gyroscopic_torque(omega_body, b.inertia,
+                                                                   self._inertia_cross)
         thrust = command[:, 0] * b.mass[:, 0]
         return mix(thrust, torque, b.arm, b.yaw_torque_coeff, b.idle_motor_thrust,
                    b.max_motor_thrust, self.airmode)

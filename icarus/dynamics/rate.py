@@ -24,9 +24,19 @@ import numpy as np
 _NEXT, _AFTER_NEXT = [1, 2, 0], [2, 0, 1]  # cyclic axis indices of a cross product
 
 
-def gyroscopic_torque(omega: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-    """(N, 3) ``w x (J w)`` for principal (diagonal) inertias ``J``."""
-    return omega[:, _NEXT] * omega[:, _AFTER_NEXT] * (inertia[:, _AFTER_NEXT] - inertia[:, _NEXT])
+def gyroscopic_torque(omega: np.ndarray, inertia: np.ndarray,
+                      inertia_cross: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) ``w x (J w)`` for principal (diagonal) inertias ``J`` (N, 3).
+
+    ``inertia_cross``: ``inertia_cross_terms(inertia)``, precomputed by callers in a loop."""
+    if inertia_cross is None:
+        inertia_cross = inertia_cross_terms(inertia)
+    return omega[:, _NEXT] * omega[:, _AFTER_NEXT] * inertia_cross
+
+
+def inertia_cross_terms(inertia: np.ndarray) -> np.ndarray:
+    """(N, 3) ``(Jz - Jy, Jx - Jz, Jy - Jx)``: the factors of ``w x (J w)``."""
+    return inertia[:, _AFTER_NEXT] - inertia[:, _NEXT]
 
 
 class PidRateLoop:
@@ -34,6 +44,7 @@ class PidRateLoop:
 
     def __init__(self, num: int, dt: float, cutoff_hz: np.ndarray):
         self.dt = dt
+        self._inv_dt = 1.0 / dt
         self.integral = np.zeros((num, 3))
         self.filtered = np.zeros((num, 3))
         self.beta = -np.expm1(-2.0 * np.pi * np.asarray(cutoff_hz) * dt)  # (N, 1)
@@ -46,7 +57,11 @@ class PidRateLoop:
               kd: np.ndarray, limit: np.ndarray) -> np.ndarray:
         error = rate_cmd - omega
         self.integral += error * self.dt
-        np.clip(self.integral, -limit, limit, out=self.integral)
+        np.minimum(np.maximum(self.integral, -limit, out=self.integral), limit,
+                   out=self.integral)
         change = self.beta * (omega - self.filtered)  # filter step = its derivative * dt
         self.filtered += change
-        return kp * error + ki * self.integral - kd * (change / self.dt)
+        accel = kp * error
+        accel += ki * self.integral
+        accel -= kd * (change * self._inv_dt)
+        return accel
