@@ -72,6 +72,11 @@ def env_config_from(config_file: Path | None, **flags: Any):
             )
         data = dict(file_data.get("env", {}))
     data.update({k: v for k, v in flags.items() if v is not None})
+    if isinstance(flags.get("drone"), str):  # --drone FILE: its own errors, without a prefix
+        from .drone import PRESETS, resolve_drone
+
+        if flags["drone"] not in PRESETS:
+            data["drone"] = resolve_drone(flags["drone"])
     try:
         return EnvConfig.model_validate(data)
     except ValidationError as exc:

@@ -187,8 +187,9 @@ class DroneRacingEnv(VectorEnv):
         """Advance all drones by one control period (``self.substeps`` physics steps).
 
         ``command`` is (N, 4): mass-normalized collective thrust (m/s^2, along
-        body +z) and body rates (rad/s, FLU). Engine backends run
-        ``icarus.control.RateController`` at every substep.
+        body +z) and body rates (rad/s, FLU). Engine backends run the shared drone
+        model ``icarus.dynamics.DroneDynamics`` at every substep and report its mean
+        specific force in ``DroneState.specific_force``.
         """
 
     @abstractmethod

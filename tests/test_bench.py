@@ -23,6 +23,19 @@ def test_bench_writes_valid_json(tmp_path):
         assert row["mode"] in ("batched", "per_env") and row["env_steps_per_s"] > 0
     assert {(r["physics_hz"], r["control_hz"]) for r in rows} == {(500, 50), (240, 30)}
     assert png.stat().st_size > 10_000
+    cost = report["drone_cost"]  # the full drone model against the ideal one, side by side
+    assert cost["num_envs"] == 256 and cost["drone"] == "aigp"
+    assert cost["cost_ratio"] == cost["ideal_env_steps_per_s"] / cost["full_env_steps_per_s"]
+
+
+def test_bench_flies_the_given_drone(tmp_path):
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(app, [
+        "bench", "--backend", "pybullet", "--num-envs", "1", "--no-sb3", "--no-drone-cost",
+        "--drone", "crazyflie", "--repeats", "1", "--min-time", "0.01", "--json", str(out)])
+    assert result.exit_code == 0, result.stdout
+    report = json.loads(out.read_text())
+    assert report["drone"] == "crazyflie" and "drone_cost" not in report
 
 
 def test_bench_sb3_part_shape():

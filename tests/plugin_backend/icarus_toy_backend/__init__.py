@@ -9,7 +9,7 @@ rigid-body model is exact for constant thrust and rates over a step.
 ``ToyRaceEnv`` is the adapter: the four hooks of ``DroneRacingEnv``, each a
 few lines that translate between ICARUS's contract and the simulator's API.
 Because the simulator closes the rate loop, the adapter passes the command
-through and does not use ``icarus.control.RateController``.
+through and does not use the drone model of ``icarus.dynamics``.
 """
 
 from __future__ import annotations
