@@ -15,6 +15,7 @@ leaves it.
 
 from __future__ import annotations
 
+import os
 import platform
 import resource
 import statistics
@@ -34,7 +35,6 @@ RATES = ((500, 50), (240, 30))  # (physics_hz, control_hz): defaults, gym-pybull
 
 
 def _machine() -> dict[str, Any]:
-    import os
 
     import mujoco
     import stable_baselines3
@@ -61,6 +61,25 @@ def _machine() -> dict[str, Any]:
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
     }
+
+
+def provenance() -> dict[str, Any]:
+    """The command line and the code (git commit, '+dirty' for uncommitted changes) of a run."""
+    import shlex
+    import subprocess
+    import sys
+
+    command = "icarus " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        root = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10, cwd=os.path.dirname(__file__))
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10,
+                               cwd=os.path.dirname(__file__))
+        commit = root.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    return {"command": command, "commit": commit or "unknown"}
 
 
 def _timed_rate(step_block: Callable[[], int], min_time: float, repeats: int) -> float:

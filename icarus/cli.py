@@ -492,7 +492,7 @@ def bench(
     ] = True,
 ) -> None:
     """Env-steps/s of every backend, batched and per-env, and of SB3 PPO on top."""
-    from .bench import NUM_ENVS, plot_scaling, run_bench, targets
+    from .bench import NUM_ENVS, plot_scaling, provenance, run_bench, targets
     from .drone import resolve_drone
     from .evaluation import write_report
     from .registry import backend_names, get_backend
@@ -508,6 +508,7 @@ def bench(
     report = run_bench(names, counts, sb3=sb3, min_time=min_time, repeats=repeats,
                        drone=drone_params, drone_cost=drone_cost,
                        progress=lambda line: console.print(line, highlight=False))
+    report.update(provenance())
     console.print(f"peak memory {report['peak_memory_mb']:.0f} MB")
     for what, ratio, target, met in targets(report):
         mark = "[green]met[/green]" if met else "[red]NOT met[/red]"
