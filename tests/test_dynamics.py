@@ -80,14 +80,14 @@ def test_rate_step_starts_exactly_command_latency_later():
         t, torque = dyn.body_wrench(np.array([[2 * GRAVITY, 3.0, 0, 0]]), np.zeros((1, 3)))
         roll.append(torque[0, 0])
         thrust.append(t[0])
-    first_roll = next(i for i, v in enumerate(roll) if abs(v) > 1e-12)
+    first_roll = next(i for i, v in enumerate(roll) if abs(v) > 1e-9)
     assert first_roll == round(latency / DT)
     hover = RACER.mass * GRAVITY
     first_thrust = next(i for i, v in enumerate(thrust) if abs(v - hover) > 1e-9)
     assert first_thrust == 8  # 15 ms = 7.5 steps, halves round up
     dyn.reset(np.array([0]))  # the queue is per drone and cleared on reset
     _, torque = dyn.body_wrench(np.array([[GRAVITY, 3.0, 0, 0]]), np.zeros((1, 3)))
-    assert torque[0, 0] == 0.0
+    assert abs(torque[0, 0]) < 1e-12
 
 
 def test_latency_queue_is_per_drone():
@@ -97,7 +97,7 @@ def test_latency_queue_is_per_drone():
     for _ in range(1):
         _, torque = dyn.body_wrench(np.array([[GRAVITY, 0, 0, 0]] * 2), np.zeros((2, 3)))
     _, torque = dyn.body_wrench(np.array([[GRAVITY, 0, 0, 0]] * 2), np.zeros((2, 3)))
-    assert torque[0, 0] > 0 and torque[1, 0] == 0.0  # drone 0 still gets its old command
+    assert torque[0, 0] > 0.01 and abs(torque[1, 0]) < 1e-12  # drone 0 gets its old command
 
 
 def test_free_fall_is_reduced_by_exactly_the_idle_thrust():
@@ -223,3 +223,21 @@ def test_imu_at_hover_reads_g(backend):
     commands = np.tile([GRAVITY, 0.0, 0.0, 0.0], (10, 1))
     _, imu = _fly(_drone(drag_quadratic=(0.05, 0.05, 0.05)), commands, backend)
     np.testing.assert_allclose(imu, np.tile([0.0, 0.0, GRAVITY], (10, 1)), atol=1e-4)
+
+
+def test_a_batch_of_different_drones_flies_each_as_alone():
+    """Rows of a DroneBatch may differ (randomization): each row behaves as its own drone."""
+    from icarus.dynamics import DroneBatch
+
+    drones = [_drone(), _drone(arm_length=0.2, yaw_torque_coeff=0.02, mass=1.1, airmode=False)]
+    rows = [DroneBatch.from_params(d, 1) for d in drones]
+    batch = DroneBatch(**{k: np.concatenate([r.arrays()[k] for r in rows])
+                          for k in rows[0].arrays()})
+    mixed = DroneDynamics(drones[0], 2, DT, batch=batch)
+    command = np.array([[1.2 * GRAVITY, 2.0, -1.0, 0.5]] * 2)
+    omega = np.array([[0.3, 0.1, -0.2]] * 2)
+    together = mixed.body_wrench(command, omega)
+    for i, drone in enumerate(drones):
+        alone = DroneDynamics(drone, 1, DT).body_wrench(command[:1], omega[:1])
+        np.testing.assert_allclose(together[0][i], alone[0][0], rtol=1e-12)
+        np.testing.assert_allclose(together[1][i], alone[1][0], rtol=1e-12, atol=1e-15)

@@ -3,7 +3,7 @@
 Motors in FLU body coordinates, X configuration: 0 front-left, 1 rear-left,
 2 rear-right, 3 front-right; 0 and 2 spin one way, 1 and 3 the other. With
 ``a = arm / sqrt(2)`` and the yaw torque coefficient ``k`` the allocation is
-``mixer_matrix``; its inverse has the closed form used here:
+``mixer_matrix``; its inverse is
 
     f_i = T / 4 + s_roll_i tau_x / (4 a) + s_pitch_i tau_y / (4 a) + s_yaw_i tau_z / (4 k)
 
@@ -39,49 +39,54 @@ def mixer_matrix(params: DroneParams) -> np.ndarray:
     return np.stack([np.ones(4), a * SIGN_ROLL, a * SIGN_PITCH, k * SIGN_YAW])
 
 
-_MOTORS_TO_WRENCH = np.column_stack([np.ones(4), SIGN_ROLL, SIGN_PITCH, SIGN_YAW])  # (4, 4)
+def allocation(arm: np.ndarray, yaw_coeff: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) ``mixer_matrix`` of each drone from (N, 1) arms and yaw coefficients."""
+    a = arm[:, 0] / np.sqrt(2.0)
+    k = yaw_coeff[:, 0]
+    ones = np.ones_like(a)
+    return np.stack([np.outer(ones, np.ones(4)), np.outer(a, SIGN_ROLL),
+                     np.outer(a, SIGN_PITCH), np.outer(k, SIGN_YAW)], axis=1)
 
 
 def wrench_from_motors(motors: np.ndarray, arm: np.ndarray,
                        yaw_coeff: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N,) collective thrust (N) and (N, 3) body torque (N m) of (N, 4) motor thrusts."""
-    sums = motors @ _MOTORS_TO_WRENCH
-    a = arm / np.sqrt(2.0)
-    return sums[:, 0], sums[:, 1:] * np.concatenate([a, a, yaw_coeff], axis=1)
+    wrench = np.einsum("nij,nj->ni", allocation(arm, yaw_coeff), motors)
+    return wrench[:, 0], wrench[:, 1:]
+
+
+def saturate(motors: np.ndarray, f_min: np.ndarray, f_max: np.ndarray,
+             airmode: bool) -> np.ndarray:
+    """(N, 4) unclipped motor thrusts (the exact inverse of the mixer) into ``[f_min, f_max]``
+    ((N, 1) bounds), in place: each motor clipped, or airmode's shares first.
+
+    Airmode in closed form for the X layout: writing ``r``, ``p``, ``y`` for the roll, pitch
+    and yaw shares of one motor and ``c`` for the collective, the motors are
+    ``c + (r-p, r+p, p-r, -r-p) + (y, -y, y, -y)``: roll and pitch spread them by
+    ``2 (|r| + |p|)``, yaw adds ``2 |y|``. Airmode changes nothing for a drone whose
+    motors all fit, so it runs only when some drone's motors do not.
+    """
+    if airmode and ((motors < f_min).any() or (motors > f_max).any()):
+        m0, m1, m2, m3 = motors.T
+        minus, plus = (m0 - m2) / 2.0, (m1 - m3) / 2.0
+        y = (m0 + m2 - m1 - m3) / 4.0
+        collective = (m0 + m1 + m2 + m3) / 4.0
+        minus, plus, y, collective = _airmode(minus, plus, y, collective, f_min[:, 0],
+                                              f_max[:, 0])
+        motors[:, 0] = collective + minus + y
+        motors[:, 1] = collective + plus - y
+        motors[:, 2] = collective - minus + y
+        motors[:, 3] = collective - plus - y
+    return np.minimum(np.maximum(motors, f_min, out=motors), f_max, out=motors)
 
 
 def mix(thrust: np.ndarray, torque: np.ndarray, arm: np.ndarray, yaw_coeff: np.ndarray,
         f_min: np.ndarray, f_max: np.ndarray, airmode: bool) -> np.ndarray:
-    """(N, 4) motor setpoints in ``[f_min, f_max]`` for (N,) thrust and (N, 3) body torque.
-
-    ``arm``, ``yaw_coeff``, ``f_min``, ``f_max``: (N, 1). With airmode the X layout gives
-    the spreads in closed form: writing ``r``, ``p``, ``y`` for the roll, pitch and yaw
-    shares of one motor, the roll/pitch part of the four motors is ``(r-p, r+p, p-r, -r-p)``
-    (spread ``2 (|r| + |p|)``) and yaw adds ``(+y, -y, +y, -y)``. Airmode changes nothing
-    for a drone whose motors all fit, so it runs only when some drone's motors do not.
-    """
-    quarter_arm = (4.0 / np.sqrt(2.0)) * arm[:, 0]
-    r = torque[:, 0] / quarter_arm
-    p = torque[:, 1] / quarter_arm
-    y = torque[:, 2] / (4.0 * yaw_coeff[:, 0])
-    collective = thrust / 4.0
-    minus, plus = r - p, r + p
-    motors = _assemble(collective, minus, plus, y)
-    if airmode and ((motors < f_min).any() or (motors > f_max).any()):
-        minus, plus, y, collective = _airmode(minus, plus, y, collective, f_min[:, 0],
-                                              f_max[:, 0])
-        motors = _assemble(collective, minus, plus, y)
-    return np.minimum(np.maximum(motors, f_min, out=motors), f_max, out=motors)
-
-
-def _assemble(collective: np.ndarray, minus: np.ndarray, plus: np.ndarray,
-              y: np.ndarray) -> np.ndarray:
-    motors = np.empty((collective.shape[0], 4))
-    motors[:, 0] = collective + minus + y
-    motors[:, 1] = collective + plus - y
-    motors[:, 2] = collective - minus + y
-    motors[:, 3] = collective - plus - y
-    return motors
+    """(N, 4) motor setpoints in ``[f_min, f_max]`` for (N,) thrust and (N, 3) body torque
+    (``arm``, ``yaw_coeff``, ``f_min``, ``f_max``: (N, 1))."""
+    wrench = np.column_stack([thrust, torque])
+    motors = np.linalg.solve(allocation(arm, yaw_coeff), wrench[:, :, None])[:, :, 0]
+    return saturate(motors, f_min, f_max, airmode)
 
 
 def _airmode(minus: np.ndarray, plus: np.ndarray, y: np.ndarray, collective: np.ndarray,

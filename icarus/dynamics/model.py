@@ -10,7 +10,7 @@ from ..state import GRAVITY
 from .batch import DroneBatch
 from .drag import drag_accel_body
 from .latency import CommandQueue, delay_steps
-from .mixer import mix, wrench_from_motors
+from .mixer import allocation, saturate
 from .motors import lag_factor, motor_step
 from .rate import PidRateLoop, gyroscopic_torque, inertia_cross_terms
 
@@ -39,6 +39,17 @@ class DroneDynamics:
         self.airmode = b.airmode
         self._accel_to_torque = b.inertia  # tau = J alpha (+ gyroscopic term)
         self._inertia_cross = inertia_cross_terms(b.inertia)
+        # the mixer: one (4, 4) matrix for all drones when they share an airframe (a matrix
+        # product), else one per drone
+        alloc = allocation(b.arm, b.yaw_torque_coeff)
+        self._shared_airframe = bool((alloc == alloc[0]).all())
+        if self._shared_airframe:
+            self._to_motors_t = np.ascontiguousarray(np.linalg.inv(alloc[0]).T)
+            self._to_wrench_t = np.ascontiguousarray(alloc[0].T)
+        else:
+            self._to_motors = np.linalg.inv(alloc)
+            self._to_wrench = alloc
+        self._mass = np.ascontiguousarray(b.mass[:, 0])
         self._alpha_up = lag_factor(b.motor_tau_up, dt)
         self._alpha_down = lag_factor(b.motor_tau_down, dt)
         self.lagged = bool((self._alpha_up < 1).any() or (self._alpha_down < 1).any())
@@ -83,11 +94,15 @@ class DroneDynamics:
                                          b.rate_d, b.rate_i_limit)
         else:
             accel = b.rate_p * (command[:, 1:] - omega_body)
-        torque = self._accel_to_torque * accel + gyroscopic_torque(omega_body, b.inertia,
-                                                                   self._inertia_cross)
-        thrust = command[:, 0] * b.mass[:, 0]
-        return mix(thrust, torque, b.arm, b.yaw_torque_coeff, b.idle_motor_thrust,
-                   b.max_motor_thrust, self.airmode)
+        wrench = np.empty((command.shape[0], 4))
+        wrench[:, 0] = command[:, 0] * self._mass
+        wrench[:, 1:] = self._accel_to_torque * accel + gyroscopic_torque(
+            omega_body, b.inertia, self._inertia_cross)
+        if self._shared_airframe:
+            motors = wrench @ self._to_motors_t
+        else:
+            motors = np.einsum("nij,nj->ni", self._to_motors, wrench)
+        return saturate(motors, b.idle_motor_thrust, b.max_motor_thrust, self.airmode)
 
     def step_motors(self, command: np.ndarray, omega_body: np.ndarray) -> np.ndarray:
         """Advance latency and motors one physics step; (N, 4) motor thrusts now (N)."""
@@ -104,7 +119,11 @@ class DroneDynamics:
                     ) -> tuple[np.ndarray, np.ndarray]:
         """One physics step of the motors: (N,) thrust (N) and (N, 3) body torque (N m)."""
         motors = self.step_motors(command, omega_body)
-        return wrench_from_motors(motors, self.batch.arm, self.batch.yaw_torque_coeff)
+        if self._shared_airframe:
+            wrench = motors @ self._to_wrench_t
+        else:
+            wrench = np.einsum("nij,nj->ni", self._to_wrench, motors)
+        return wrench[:, 0], wrench[:, 1:]
 
     def step(self, command: np.ndarray, rotmat: np.ndarray, velocity_world: np.ndarray,
              omega_body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +133,7 @@ class DroneDynamics:
         ``omega_body`` (N, 3) rad/s: the state at the start of the step.
         """
         thrust, torque_body = self.body_wrench(command, omega_body)
-        mass = self.batch.mass[:, 0]
+        mass = self._mass
         torque_world = np.einsum("nij,nj->ni", rotmat, torque_body)
         self._substeps += 1
         if not self.dragged:
