@@ -97,6 +97,7 @@ def main() -> None:
                         help="Evaluate and plot the finished run in --out (no training).")
     args = parser.parse_args()
 
+    from icarus.bench import provenance
     from icarus.config import load_run_config
     from icarus.training import evaluate_run, load_resume_config, train
 
@@ -128,7 +129,7 @@ def main() -> None:
                f"{args.name}: {config.train.track}, seed {args.seed}, {args.backend}")
     result = {
         "benchmark": args.name,
-        "command": command,
+        **provenance(command),
         "config": config_file,
         "seed": args.seed,
         "steps": int(run.model.num_timesteps),

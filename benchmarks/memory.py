@@ -62,6 +62,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/memory.json")
     args = parser.parse_args()
 
+    from icarus.bench import provenance
     from icarus.config import load_run_config
     from icarus.training import train
 
@@ -78,7 +79,7 @@ def main() -> None:
     slope = float(np.polyfit(steps[after] / 1e6, rss[after], 1)[0]) if after.sum() > 2 else None
     warm_idx = int(np.argmax(after)) if after.any() else len(rss) - 1
     result = {
-        "command": "python benchmarks/memory.py " + " ".join(sys.argv[1:]),
+        **provenance("python benchmarks/memory.py " + " ".join(sys.argv[1:])),
         "track": args.track,
         "steps": int(steps[-1]),
         "num_envs": config.train.num_envs,

@@ -63,13 +63,15 @@ def _machine() -> dict[str, Any]:
     }
 
 
-def provenance() -> dict[str, Any]:
-    """The command line and the code (git commit, '+dirty' for uncommitted changes) of a run."""
+def provenance(command: str | None = None) -> dict[str, Any]:
+    """The command line (default: this ``icarus`` invocation) and the code (git commit,
+    '+dirty' with uncommitted changes to tracked files) of a measurement."""
     import shlex
     import subprocess
     import sys
 
-    command = "icarus " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if command is None:
+        command = "icarus " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
         root = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                               text=True, timeout=10, cwd=os.path.dirname(__file__))
