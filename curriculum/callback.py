@@ -2,10 +2,22 @@
 
 Stages are tracks of one family with growing gate counts (``straight-3 ->
 straight-5 -> straight-10``). The callback reads each finished episode's
-``success`` from the per-env ``info`` the env adapter emits; once the stage
-has seen ``window`` episodes and the success rate over the last ``window``
-reaches ``threshold``, it promotes at the end of the current rollout (never
-in the middle of one, so a rollout holds one track):
+``success`` from the per-env ``info`` the env adapter emits and cuts the
+stage's episodes into **non-overlapping** windows of ``window`` episodes. A
+window passes when its success rate reaches ``threshold``; the stage is
+passed after ``confirm`` passing windows in a row, and promotes at the end of
+the current rollout (never in the middle of one, so a rollout holds one
+track).
+
+Why not "the last ``window`` episodes reach ``threshold``" after every
+episode: with 256 drones finishing episodes all the time, a sliding window is
+tested thousands of times and crosses the threshold by luck (a policy with a
+true success of 0.70 was promoted within 2,000 episodes with probability
+1.00). With non-overlapping windows of 50 at 0.8 and ``confirm = 3``, a true
+0.70 is promoted within 2,000 episodes with probability about 0.016, a true
+0.60 never seen promoted, and a true 0.90 is promoted after 150 episodes in
+the median and within 250 in 99 % of runs (``tests/test_curriculum.py``
+checks these by simulation). On promotion:
 
 - the env adapter switches track through its explicit ``set_track`` method
   and resets, and the model's last observation is replaced by the reset one;
@@ -31,10 +43,11 @@ from icarus.policies.sb3 import ScaledSchedule
 
 
 class CurriculumCallback(BaseCallback):
-    """Promote ``stages`` (track names) when the windowed success rate reaches ``threshold``."""
+    """Promote ``stages`` (track names) after ``confirm`` consecutive non-overlapping windows
+    of ``window`` episodes whose success rate reaches ``threshold``."""
 
     def __init__(self, stages: list[str], window: int = 50, threshold: float = 0.8,
-                 lr_decay: float = 0.7, verbose: int = 0):
+                 lr_decay: float = 0.7, confirm: int = 3, verbose: int = 0):
         super().__init__(verbose)
         if not stages:
             raise ValueError("CurriculumCallback needs at least one stage")
@@ -42,7 +55,9 @@ class CurriculumCallback(BaseCallback):
         self.window = int(window)
         self.threshold = float(threshold)
         self.lr_decay = float(lr_decay)
+        self.confirm = int(confirm)
         self.stage = 0
+        self.passed_windows = 0  # passing non-overlapping windows in a row, this stage
         self.lr_factor = 1.0
         self.recent: deque[bool] = deque(maxlen=self.window)
         self.stage_episodes = 0
@@ -59,6 +74,7 @@ class CurriculumCallback(BaseCallback):
 
     @property
     def success_rate(self) -> float | None:
+        """Success rate of the window being filled (None before its first episode)."""
         return float(np.mean(self.recent)) if self.recent else None
 
     @property
@@ -68,7 +84,7 @@ class CurriculumCallback(BaseCallback):
     @property
     def stage_passed(self) -> bool:
         """The current stage has met the promotion criterion."""
-        return len(self.recent) >= self.window and np.mean(self.recent) >= self.threshold
+        return self.passed_windows >= self.confirm
 
     def record_episodes(self, successes: Any) -> None:
         """Count finished episodes of the current stage (an iterable of bools)."""
@@ -76,6 +92,10 @@ class CurriculumCallback(BaseCallback):
             self.recent.append(bool(success))
             self.stage_episodes += 1
             self.total_episodes += 1
+            if len(self.recent) == self.window:  # a window is complete: judge it, start anew
+                passed = sum(self.recent) >= self.threshold * self.window - 1e-9
+                self.passed_windows = self.passed_windows + 1 if passed else 0
+                self.recent.clear()
         if not self.final_stage and self.stage_passed:
             self.pending = True
 
@@ -84,6 +104,7 @@ class CurriculumCallback(BaseCallback):
         self.stage += 1
         self.lr_factor *= self.lr_decay
         self.recent.clear()
+        self.passed_windows = 0
         self.stage_episodes = 0
         self.pending = False
         step = int(self.model.num_timesteps) if self.model is not None else 0
@@ -99,6 +120,7 @@ class CurriculumCallback(BaseCallback):
             "stage": self.stage,
             "lr_factor": self.lr_factor,
             "recent": [bool(x) for x in self.recent],
+            "passed_windows": self.passed_windows,
             "stage_episodes": self.stage_episodes,
             "total_episodes": self.total_episodes,
             "promotions": self.promotions,
@@ -114,6 +136,7 @@ class CurriculumCallback(BaseCallback):
         self.stage = int(state["stage"])
         self.lr_factor = float(state["lr_factor"])
         self.recent = deque((bool(x) for x in state["recent"]), maxlen=self.window)
+        self.passed_windows = int(state.get("passed_windows", 0))
         self.stage_episodes = int(state["stage_episodes"])
         self.total_episodes = int(state["total_episodes"])
         self.promotions = list(state["promotions"])
@@ -143,6 +166,7 @@ class CurriculumCallback(BaseCallback):
                            if self.track.rpartition("-")[2].isdigit() else 0)
         if self.success_rate is not None:
             self.logger.record("curriculum/success_rate_window", self.success_rate)
+        self.logger.record("curriculum/passed_windows", self.passed_windows)
 
     # --- internals ---------------------------------------------------------------------------
 

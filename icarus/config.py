@@ -113,9 +113,17 @@ class CurriculumConfig(BaseModel):
         default_factory=lambda: [3, 5, 10], min_length=1, max_length=20,
         description="Gate count of each stage, in order.",
     )
-    window: int = Field(50, ge=1, le=100_000, description="Episodes of the success rate.")
+    window: int = Field(
+        50, ge=1, le=100_000,
+        description="Episodes per window; windows do not overlap (each episode counts once).",
+    )
     threshold: float = Field(
-        0.8, gt=0, le=1, description="Success rate over the window that promotes."
+        0.8, gt=0, le=1, description="Success rate a window must reach to pass."
+    )
+    confirm: int = Field(
+        3, ge=1, le=100,
+        description="Passing windows in a row that promote (3: a true success 0.1 under the "
+        "threshold is promoted within 2,000 episodes with probability about 2 %).",
     )
     lr_decay: float = Field(
         0.7, gt=0, le=1, description="Learning-rate factor applied at each promotion."

@@ -9,8 +9,9 @@ Components (sign included in the component, weights are >= 0):
 
 - ``progress``: potential-based, ``w * (phi(p_t) - phi(p_{t-1}))`` toward the
   target gate, so hovering still earns exactly nothing. ``phi`` is minus the
-  distance to the gate centre (``progress_mode = "distance"``) or the signed
-  distance along the gate's approach axis (``"axis"``).
+  distance to the gate centre (``progress_mode = "distance"``, the only mode:
+  the former ``"axis"`` projection paid as much for passing 4 m beside a gate
+  as for passing through it, and was removed).
 - ``gate_pass``: ``w`` at each gate passage (sparse).
 - ``velocity_alignment``: ``w * (v . n) * dt``, velocity along the target gate's
   normal (dense; per second of flight, so independent of the control rate).
@@ -28,7 +29,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 COMPONENTS = (
     "progress",
@@ -61,25 +62,34 @@ class RewardConfig(BaseModel):
     body_rate: float = Field(0.01, ge=0, allow_inf_nan=False, description="Per rad/s x s.")
     completion: float = Field(20.0, ge=0, allow_inf_nan=False, description="On completion.")
     alive: float = Field(0.0, ge=0, allow_inf_nan=False, description="Per second flying.")
-    progress_mode: Literal["distance", "axis"] = Field(
+    progress_mode: Literal["distance"] = Field(
         "distance",
-        description="'distance': phi = -|p - gate|. 'axis': phi = (p - gate) . normal, the "
-        "projection on the gate's approach axis.",
+        description="'distance': phi = -|p - gate|, the progress potential (the only mode).",
     )
     normalize: bool = Field(
         False, description="Divide by the running std of the discounted return (Welford)."
     )
     gamma: float = Field(0.99, gt=0, le=1, description="Discount of the normalized return.")
 
+    @field_validator("progress_mode", mode="before")
+    @classmethod
+    def _no_axis(cls, value: object) -> object:
+        if value == "axis":
+            raise ValueError(
+                "progress_mode 'axis' was removed: its potential (p - gate) . n paid as much "
+                "for passing beside a gate as through it; use 'distance' (the default)"
+            )
+        return value
+
 
 def progress_potential(
     position: np.ndarray, center: np.ndarray, normal: np.ndarray, mode: str
 ) -> np.ndarray:
-    """(N,) potential of each drone with respect to its target gate (N, 3 arrays)."""
-    rel = position - center
-    if mode == "axis":
-        return np.einsum("nk,nk->n", rel, normal)
-    return -np.linalg.norm(rel, axis=1)
+    """(N,) potential of each drone with respect to its target gate (N, 3 arrays).
+
+    ``normal`` and ``mode`` are part of the signature for potentials that use the gate's
+    passage direction; the one mode, ``"distance"``, does not."""
+    return -np.linalg.norm(position - center, axis=1)
 
 
 class RunningStd:

@@ -554,7 +554,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
 
     if cur.enabled:
         curriculum = CurriculumCallback(cur.stage_tracks(t.track), cur.window, cur.threshold,
-                                        cur.lr_decay)
+                                        cur.lr_decay, cur.confirm)
         if state.get("curriculum"):
             curriculum.load_state_dict(state["curriculum"])
         track = curriculum.track

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
@@ -33,31 +34,64 @@ def test_promotion_from_synthetic_episode_results() -> None:
     model = _model()
     cb = _callback(model)
     cb.record_episodes([True] * 49)
-    assert not cb.pending, "promoted before the window was full"
-    cb.record_episodes([False] * 11 + [True] * 39)  # 39 of the last 50: 0.78
-    assert not cb.pending
-    cb.record_episodes([True])  # 40 of the last 50: exactly 0.8
+    assert not cb.pending and cb.passed_windows == 0, "judged before the window was full"
+    cb.record_episodes([True])  # window 1: 50/50
+    cb.record_episodes([False] * 11 + [True] * 39)  # window 2: 39/50 = 0.78 fails
+    assert cb.passed_windows == 0 and not cb.pending
+    cb.record_episodes([False] * 10 + [True] * 40)  # exactly 0.8 passes ...
+    cb.record_episodes([True] * 50)
+    assert cb.passed_windows == 2 and not cb.pending  # ... but 2 in a row are not 3
+    cb.record_episodes([True] * 49)
+    assert not cb.pending  # the third window is not complete
+    cb.record_episodes([True])
     assert cb.pending
     cb.on_rollout_end()
     assert cb.stage == 1 and cb.track == "straight-5"
     assert model.env.env_method("track_name")[0] == "straight-5"
     assert cb.lr_factor == pytest.approx(0.7)
-    assert len(cb.recent) == 0 and cb.stage_episodes == 0, "counters not restarted"
-    cb.record_episodes([True] * 50)
+    assert len(cb.recent) == 0 and cb.stage_episodes == 0 and cb.passed_windows == 0
+    cb.record_episodes([True] * 150)
     cb.on_rollout_end()
     assert cb.track == "straight-10" and cb.lr_factor == pytest.approx(0.49)
-    cb.record_episodes([True] * 50)
+    cb.record_episodes([True] * 150)
     cb.on_rollout_end()
     assert cb.stage == 2, "promoted past the last stage"
     assert [p["track"] for p in cb.promotions] == ["straight-5", "straight-10"]
 
 
+def _promoted_within(success: float, episodes: int, trials: int, seed: int) -> list[int | None]:
+    """Per trial, the episode count at which a policy of true ``success`` is promoted."""
+    rng = np.random.default_rng(seed)
+    out: list[int | None] = []
+    for _ in range(trials):
+        cb = CurriculumCallback(STAGES, window=50, threshold=0.8)
+        results = rng.random(episodes) < success
+        at = None
+        for start in range(0, episodes, 10):  # batches, as finished drones report them
+            cb.record_episodes(results[start:start + 10])
+            if cb.pending:
+                at = start + 10
+                break
+        out.append(at)
+    return out
+
+
+def test_promotion_is_a_sound_test_statistically() -> None:
+    """A true 0.70 is promoted within 2,000 episodes in at most 5 % of runs (the sliding
+    window of old did so in all); a true 0.90 within a bounded number of episodes."""
+    weak = _promoted_within(0.70, 2000, trials=300, seed=1)
+    assert sum(at is not None for at in weak) / len(weak) <= 0.05
+    strong = _promoted_within(0.90, 2000, trials=300, seed=2)
+    assert all(at is not None and at <= 500 for at in strong)
+    assert np.median([at for at in strong]) <= 200
+
+
 def test_state_round_trip() -> None:
     model = _model()
     cb = _callback(model)
-    cb.record_episodes([True] * 50)
+    cb.record_episodes([True] * 150)
     cb.on_rollout_end()
-    cb.record_episodes([False, True, True])
+    cb.record_episodes([True] * 50 + [False, True, True])
     fresh = _callback(model)
     fresh.load_state_dict(cb.state_dict())
     assert fresh.state_dict() == cb.state_dict()
@@ -76,7 +110,7 @@ class _PromoteAfterSecondRollout(BaseCallback):
     def _on_rollout_end(self) -> None:
         self.rollouts += 1
         if self.rollouts == 2:
-            self.curriculum.record_episodes([True] * 50)
+            self.curriculum.record_episodes([True] * 150)
 
 
 class _RecordOptimizerLR(BaseCallback):

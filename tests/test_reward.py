@@ -5,7 +5,7 @@ import pytest
 
 import icarus
 from icarus.policies.scripted import ScriptedPilot
-from icarus.reward import COMPONENTS, RewardConfig, RewardShaper, RunningStd, progress_potential
+from icarus.reward import COMPONENTS, RewardConfig, RewardShaper, RunningStd
 from icarus.track import Gate, Track
 
 ONE_GATE = Track(name="one", gates=[Gate(position=(4.0, 0.0, 1.5))], start_position=(0, 0, 1.5),
@@ -52,16 +52,6 @@ def test_negative_weight_is_rejected():
         RewardConfig(crash=-1.0)
 
 
-@pytest.mark.parametrize("mode", ["distance", "axis"])
-def test_progress_is_potential_based(mode):
-    center, normal = np.array([[4.0, 0, 1.5]]), np.array([[1.0, 0, 0]])
-    path = np.array([[0, 0, 1.5], [1, 0.5, 1.6], [2.5, -0.3, 1.4], [3.5, 0.1, 1.5]])
-    phi = [progress_potential(p[None], center, normal, mode)[0] for p in path]
-    steps = np.diff(phi)
-    assert steps.sum() == pytest.approx(phi[-1] - phi[0])  # telescopes: no reward for loops
-    assert phi[-1] > phi[0]
-
-
 def fly(env, policy, steps):
     obs, _ = env.reset(seed=0)
     totals = {k: 0.0 for k in COMPONENTS}
@@ -87,6 +77,37 @@ def hover_policy(env):
 def quiet(track):
     return icarus.make_env("mujoco", track, num_envs=1, seed=0, start_position_noise=0.0,
                            start_yaw_noise=0.0)
+
+
+def test_progress_of_every_step_is_the_potential_difference_rebased_at_passages():
+    """The shaper inside the env: each step's progress is phi(p_t) - phi(p_t-1) toward the
+    target held during the step, and after a passage the next step counts toward the new
+    gate (no jump from the target switch)."""
+    env = quiet("straight-3")
+    pilot = ScriptedPilot(env.drone)
+    obs, _ = env.reset(seed=0)
+    centers = env.track_arrays.centers
+    before = env.physics_state().position[0].copy()
+    target = 0
+    checked, passages = 0, 0
+    for _ in range(500):
+        obs, _, term, trunc, info = env.step(pilot(obs))
+        if term[0] or trunc[0]:
+            break
+        after = env.physics_state().position[0].copy()
+        expected = (np.linalg.norm(before - centers[target])
+                    - np.linalg.norm(after - centers[target]))
+        assert info["reward_components"]["progress"][0] == pytest.approx(expected, abs=1e-9)
+        passages += int(info["passed_gate"][0])
+        target = int(info["target_gate"][0])
+        before = after
+        checked += 1
+    assert passages == 2 and checked > 50  # two passages inside the checked steps
+
+
+def test_axis_progress_mode_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match="beside a gate"):
+        RewardConfig(progress_mode="axis")
 
 
 def test_hovering_in_front_of_a_gate_earns_no_progress():
