@@ -283,7 +283,8 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
                     if progress:
                         progress(f"{backend:<9} {mode:<8} n={n:<4} {physics_hz}/{control_hz} Hz: "
                                  f"{value:>9,.0f} env-steps/s")
-    report: dict[str, Any] = {"machine": _machine(), "drone": drone.name, "results": results}
+    report: dict[str, Any] = {"machine": _machine(), "drone": drone.name, "results": results,
+                              "reference_gym_pybullet_drones": GYM_PYBULLET_DRONES_REFERENCE}
     if drone_cost:
         cost_backend = "mujoco" if "mujoco" in backends else backends[0]
         full = drone if drone.effects() else AIGP
@@ -313,24 +314,33 @@ def find(report: dict[str, Any], backend: str, num_envs: int, mode: str,
     return None
 
 
-GYM_PYBULLET_DRONES_HOVER = 1400.0  # env-steps/s, HoverAviary measured on this machine
+#: An external reference, NOT measured by this bench (gym-pybullet-drones is not one of its
+#: dependencies): HoverAviary runs of gym-pybullet-drones on this kind of machine (2 cores,
+#: 240 Hz physics / 30 Hz control) gave 1,400-2,500 env-steps/s in different runs
+#: (measured by the project's developers, 2026-12). It is drawn in the scaling plot for
+#: orientation and never enters a measured ratio.
+GYM_PYBULLET_DRONES_REFERENCE = {
+    "env_steps_per_s": (1400.0, 2500.0),
+    "what": "gym-pybullet-drones HoverAviary, 240 Hz physics / 30 Hz control, 2 cores",
+    "source": "runs by the ICARUS developers on the development machine type, 2026-12; "
+              "not measured by icarus bench",
+}
 
 
 def targets(report: dict[str, Any]) -> list[tuple[str, float | None, float, bool]]:
-    """(what, measured ratio, target ratio, met) for the issue's targets."""
+    """(what, measured ratio, target ratio, met) for the targets: ratios of figures measured
+    in this one run only (the gym-pybullet-drones figure is a reference, not a measurement)."""
     out = []
     mj = find(report, "mujoco", 256, "batched", 240, 30)
     mj_loop = find(report, "mujoco", 256, "per_env", 240, 30)
     pb = find(report, "pybullet", 64, "batched", 240, 30)
-    if mj is not None:
-        r = mj / GYM_PYBULLET_DRONES_HOVER
-        out.append(("mujoco 256 envs vs gym-pybullet-drones (1,400/s)", r, 20.0, r >= 20.0))
+    pb_loop = find(report, "pybullet", 64, "per_env", 240, 30)
     if mj is not None and mj_loop:
         r = mj / mj_loop
         out.append(("mujoco 256 envs batched vs per-env loop", r, 10.0, r >= 10.0))
-    if pb is not None:
-        r = pb / GYM_PYBULLET_DRONES_HOVER
-        out.append(("pybullet 64 envs vs gym-pybullet-drones (1,400/s)", r, 5.0, r >= 5.0))
+    if pb is not None and pb_loop:
+        r = pb / pb_loop
+        out.append(("pybullet 64 envs batched vs per-env loop", r, 5.0, r >= 5.0))
     if "drone_cost" in report:
         r = report["drone_cost"]["cost_ratio"]
         out.append(("full drone model step time vs ideal, 256 envs", r, 1.3, r <= 1.3))
@@ -362,8 +372,10 @@ def plot_scaling(report: dict[str, Any], path) -> None:
                     ax.plot([r["num_envs"] for r in rows],
                             [1e6 / r["env_steps_per_s"] for r in rows], style,
                             label=f"{backend} {mode.replace('_', '-')}")
-        ax.axhline(1e6 / GYM_PYBULLET_DRONES_HOVER, color="grey", lw=0.8, ls=":",
-                   label="gym-pybullet-drones HoverAviary")
+        for rate in GYM_PYBULLET_DRONES_REFERENCE["env_steps_per_s"]:
+            ax.axhline(1e6 / rate, color="grey", lw=0.8, ls=":")
+        ax.plot([], [], color="grey", lw=0.8, ls=":",
+                label="gym-pybullet-drones HoverAviary (reference, not measured here)")
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         ax.set_xlabel("num_envs (drones)")

@@ -510,6 +510,11 @@ def bench(
                        progress=lambda line: console.print(line, highlight=False))
     report.update(provenance())
     console.print(f"peak memory {report['peak_memory_mb']:.0f} MB")
+    from .bench import GYM_PYBULLET_DRONES_REFERENCE as reference
+
+    low, high = reference["env_steps_per_s"]
+    console.print(f"reference (not measured here): {reference['what']}: {low:,.0f}-{high:,.0f} "
+                  "env-steps/s", highlight=False)
     for what, ratio, target, met in targets(report):
         mark = "[green]met[/green]" if met else "[red]NOT met[/red]"
         console.print(f"{what}: {ratio:.2f}x (target {target:g}x) {mark}", highlight=False)

@@ -2,14 +2,15 @@
 
 At least 100,000 env-steps in total: no exception, no non-finite observation
 or reward, every episode that ends does so with a known cause and a clean
-reset (the next observation is a start state).
+reset (the next observation is a start state), and every env-step belongs to
+exactly one episode.
 """
 
 import numpy as np
 import pytest
 
 import icarus
-from icarus.race import CRASH_CAUSES
+from icarus.observation import OBS_LAYOUT
 from icarus.registry import backend_names
 
 TOTAL_ENV_STEPS = 100_000
@@ -43,7 +44,11 @@ def test_fuzz_backend(backend, tmp_path, monkeypatch):
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     steps = per_backend // NUM_ENVS + 1
-    ended = 0
+    position = OBS_LAYOUT["position"]
+    low, high = np.array(env.track.arena_min), np.array(env.track.arena_max)
+    radius = env.drone.collision_radius
+    ended, steps_in_ended = 0, 0
+    causes: set[str] = set()
     for step in range(steps):
         obs, reward, term, trunc, info = env.step(adversarial(step, rng, NUM_ENVS))
         assert np.isfinite(obs).all(), f"non-finite observation at step {step}"
@@ -53,8 +58,23 @@ def test_fuzz_backend(backend, tmp_path, monkeypatch):
         done = term | trunc
         if done.any():
             ended += int(done.sum())
-            assert set(info["crash_cause"][done]) <= set(CRASH_CAUSES)
-            assert np.isfinite(info["final_obs"][done]).all()
+            steps_in_ended += int(np.round(info["episode_time"][done] * env.config.control_hz)
+                                  .sum())
+            final = info["final_obs"]
+            assert np.isfinite(final[done]).all()
             assert (obs[done, 37] == 0.0).all()  # the next episode starts at time 0
-    assert steps * NUM_ENVS >= per_backend
-    assert ended > 0
+            for i in np.flatnonzero(done):
+                cause, where = info["crash_cause"][i], final[i, position].astype(float)
+                causes.add(cause)
+                if trunc[i]:  # the time limit: no crash, no success
+                    assert cause == "none" and not info["success"][i]
+                elif cause == "none":  # terminated without a crash: the course is complete
+                    assert info["success"][i]
+                elif cause == "ground":
+                    assert where[2] <= radius + 1e-4, (where, radius)
+                elif cause == "out_of_arena":
+                    assert ((where < low + 1e-5) | (where > high - 1e-5)).any(), where
+    # every env-step is in exactly one episode: the ended ones plus the ones still flying
+    flying = int(np.round(obs[:, 37].astype(float) * env.max_steps).sum())
+    assert steps_in_ended + flying == steps * NUM_ENVS
+    assert ended > 0 and {"ground", "out_of_arena"} <= causes

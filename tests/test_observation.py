@@ -104,3 +104,27 @@ def test_metadata_progress_time_and_target_fraction():
     assert {0.0, 0.333, 0.667} <= seen
     assert 0.0 < info["final_obs"][0, L["time_fraction"]][0] < 1.0
     assert info["final_obs"][0, L["course_progress"]][0] == pytest.approx(1.0)
+
+
+def test_imu_noise_has_its_own_random_stream():
+    """Turning IMU noise on leaves the start poses of a seed unchanged (and the noise is
+    reproducible per seed)."""
+    import icarus
+
+    def starts(**overrides):
+        env = icarus.make_env("mujoco", "circle-8", num_envs=8, seed=3, random_start_gate=True,
+                              start_position_noise=0.3, episode_time=0.1, **overrides)
+        obs, _ = env.reset(seed=3)
+        for _ in range(12):  # 5-step episodes end and restart: the autoreset draws starts
+            obs, *_ = env.step(np.tile([-1.0, 0, 0, 0], (8, 1)))
+        state = env.physics_state()
+        env.close()
+        return state.position, obs
+
+    quiet_pos, quiet_obs = starts()
+    noisy_pos, noisy_obs = starts(imu_accel_noise=0.5, imu_gyro_noise=0.1)
+    np.testing.assert_array_equal(quiet_pos, noisy_pos)
+    imu = OBS_LAYOUT["imu_specific_force"]
+    assert not np.array_equal(quiet_obs[:, imu], noisy_obs[:, imu])
+    again_pos, again_obs = starts(imu_accel_noise=0.5, imu_gyro_noise=0.1)
+    np.testing.assert_array_equal(noisy_obs, again_obs)

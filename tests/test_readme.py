@@ -1,5 +1,6 @@
 """The README's commands work: the two Quickstart targets exist, the examples run."""
 
+import os
 import re
 import shlex
 import subprocess
@@ -20,8 +21,17 @@ def test_quickstart_is_exactly_make_demo_and_make_test():
     assert commands(BLOCKS[0]) == ["make demo", "make test"]
 
 
-def test_ci_runs_the_readme_test_command():
-    assert "make test" in (ROOT / ".ci" / "run").read_text()
+def test_ci_runs_the_readme_test_command(tmp_path):
+    """Run .ci/run with a stand-in `make` that records what it is asked to build."""
+    stub = tmp_path / "make"
+    record = tmp_path / "called"
+    stub.write_text(f'#!/bin/sh\necho "$PWD $*" >> {record}\n')
+    stub.chmod(0o755)
+    env = {**os.environ, "PATH": f"{tmp_path}:{os.environ['PATH']}"}
+    proc = subprocess.run(["bash", str(ROOT / ".ci" / "run")], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert record.read_text().split() == [str(ROOT), *commands(BLOCKS[0])[1].split()[1:]]
 
 
 def test_make_targets_exist():
