@@ -20,7 +20,6 @@ from rich.markup import escape
 from rich.table import Table
 
 from .errors import IcarusUserError
-from .files import read_toml
 
 try:  # typer >= 0.20 vendors click; older releases depend on it
     from typer._click.exceptions import ClickException as _ClickException
@@ -57,20 +56,15 @@ def _root(
 # --- shared option handling ------------------------------------------------------------
 
 
-def env_config_from(config_file: Path | None, **flags: Any):
-    """EnvConfig from defaults < the file's [env] table < flags that were given."""
+def env_config_from(config_file: Path | None, base: dict[str, Any] | None = None, **flags: Any):
+    """EnvConfig from defaults < ``base`` (a run's [env]) < the file's [env] < given flags."""
+    from .config import read_config_tables
     from .env import EnvConfig
     from .errors import format_validation_error
 
-    data: dict[str, Any] = {}
+    data: dict[str, Any] = dict(base or {})
     if config_file is not None:
-        file_data = read_toml(config_file, "config")
-        unknown = set(file_data) - {"env", "train", "curriculum"}
-        if unknown:
-            raise IcarusUserError(
-                f"{config_file}: unknown table(s) {sorted(unknown)}; valid: env, train, curriculum"
-            )
-        data = dict(file_data.get("env", {}))
+        data.update(read_config_tables(config_file).get("env", {}))
     data.update({k: v for k, v in flags.items() if v is not None})
     if isinstance(flags.get("drone"), str):  # --drone FILE: its own errors, without a prefix
         from .drone import PRESETS, resolve_drone
@@ -243,11 +237,18 @@ def eval_cmd(
             "code its author put in it. Only for files you trust.",
         ),
     ] = False,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Refuse a pilot made for another drone or "
+                                            "control rate (default: a warning).")
+    ] = False,
 ) -> None:
-    """Fly a policy for some episodes and report gates, success, crashes and lap times."""
+    """Fly a policy for some episodes and report gates, success, crashes and lap times.
+
+    A trained run flies with the run's own env config (episode time, drone, rates,
+    start randomization); --config and the flags change it, and the report says which."""
     from . import make_env
     from .evaluation import MAX_BATCH, evaluate, summarize, write_report
-    from .policies.loader import check_policy_spec, load_policy
+    from .policies.loader import check_policy_spec, load_policy, run_env_table
     from .progress import eval_progress
     from .registry import get_backend
     from .track import get_track
@@ -255,9 +256,24 @@ def eval_cmd(
     get_backend(backend)  # fail fast on names, before building anything
     track_obj = get_track(track)
     check_policy_spec(policy, allow_pickle)
+    run_env = run_env_table(policy)
     env_config = env_config_from(
-        config, drone=drone, episode_time=episode_time, random_start_gate=random_start_gate
+        config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
+        random_start_gate=random_start_gate,
     )
+    given = [f"--{k.replace('_', '-')}" for k, v in (
+        ("drone", drone), ("episode_time", episode_time),
+        ("random_start_gate", random_start_gate)) if v is not None]
+    env_source = " < ".join(
+        ["defaults"] + ([f"run {run_env[1]}"] if run_env else [])
+        + ([f"--config {config}"] if config else []) + ([" ".join(given)] if given else []))
+    warned: set[str] = set()
+
+    def warn_once(message: str) -> None:
+        if message not in warned:
+            warned.add(message)
+            err_console.print(f"warning: {message}", highlight=False, markup=False,
+                              soft_wrap=True)
     _check_picture_options(plot, video, video_episode, episodes)
     if json_out is not None and json_out.is_dir():
         raise IcarusUserError(f"--json {json_out} is a directory; give a file name")
@@ -265,7 +281,8 @@ def eval_cmd(
                        1.0 / env_config.control_hz, disable=quiet) as bar:
         results = evaluate(
             lambda n: make_env(backend, track_obj, num_envs=n, seed=seed, config=env_config),
-            lambda env: bar.track_policy(load_policy(policy, env, allow_pickle)),
+            lambda env: bar.track_policy(load_policy(policy, env, allow_pickle, warn_once,
+                                                     strict)),
             episodes=episodes,
             seed=seed,
             record_paths=plot is not None or video is not None,
@@ -274,7 +291,8 @@ def eval_cmd(
     report = summarize(
         results,
         {"policy": policy, "backend": backend, "track": track_obj.name, "seed": seed,
-         "drone": env_config.drone_name, "episode_time": env_config.episode_time},
+         "drone": env_config.drone_name, "episode_time": env_config.episode_time,
+         "env_config": env_source},
     )
     if json_out is not None:
         write_report(report, json_out)

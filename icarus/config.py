@@ -170,25 +170,30 @@ class RunConfig(BaseModel):
 TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig}
 
 
+def read_config_tables(config_file: Path) -> dict[str, Any]:
+    """A config file's tables; an unknown or non-table top-level key is a one-line error."""
+    from .files import read_toml
+
+    data = read_toml(Path(config_file), "config")
+    unknown = set(data) - set(TABLES)
+    if unknown:
+        raise IcarusUserError(
+            f"{config_file}: unknown table(s) {sorted(unknown)}; valid: {', '.join(TABLES)}"
+        )
+    for name, table in data.items():
+        if not isinstance(table, dict):
+            raise IcarusUserError(f"{config_file}: [{name}] must be a table")
+    return data
+
+
 def load_run_config(config_file: Path | None = None, env_flags: dict[str, Any] | None = None,
                     **flags: Any) -> RunConfig:
     """Defaults < ``config_file``'s tables < flags: ``env_flags`` (``[env]`` keys, such as
     ``drone``) and ``flags`` (``[train]`` keys); None means not given."""
-    from .files import read_toml
-
-    data: dict[str, Any] = {}
-    if config_file is not None:
-        data = read_toml(Path(config_file), "config")
-        unknown = set(data) - set(TABLES)
-        if unknown:
-            raise IcarusUserError(
-                f"{config_file}: unknown table(s) {sorted(unknown)}; valid: {', '.join(TABLES)}"
-            )
+    data = read_config_tables(config_file) if config_file is not None else {}
     tables: dict[str, Any] = {}
     for name, model in TABLES.items():
         table = dict(data.get(name, {}))
-        if not isinstance(data.get(name, {}), dict):
-            raise IcarusUserError(f"{config_file}: [{name}] must be a table")
         source = f"{config_file} [{name}]" if config_file is not None else name
         if name in ("train", "env"):
             given = {k: v for k, v in (flags if name == "train" else env_flags or {}).items()

@@ -488,7 +488,7 @@ def prepare_out_dir(out: Path) -> None:
 def load_resume_config(run_dir: Path, config_file: Path | None,
                        env_flags: dict[str, Any] | None = None, **flags: Any) -> RunConfig:
     """The run's saved config, then ``config_file`` and ``flags`` on top (e.g. more steps)."""
-    from .config import TABLES, load_run_config
+    from .config import load_run_config, read_config_tables
     from .files import read_toml
 
     saved = run_dir / "config.toml"
@@ -499,13 +499,7 @@ def load_resume_config(run_dir: Path, config_file: Path | None,
         )
     base = read_toml(saved, "run config")
     if config_file is not None:
-        extra = read_toml(config_file, "config")
-        unknown = set(extra) - set(TABLES)
-        if unknown:
-            raise IcarusUserError(
-                f"{config_file}: unknown table(s) {sorted(unknown)}; valid: {', '.join(TABLES)}"
-            )
-        _deep_update(base, extra)
+        _deep_update(base, read_config_tables(config_file))
     try:
         text = RunConfig.model_validate(base).to_toml()
     except ValidationError as exc:

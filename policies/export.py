@@ -69,9 +69,9 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
     stats = model.parent / "vecnormalize.pkl"
     meta: dict[str, Any] = {}
     run_dir = run if run.is_dir() else model.parent
-    # a run dir, or a model inside final/ or checkpoints/step_N/ of one
-    config = next((d / "config.toml" for d in (run_dir, run_dir.parent, run_dir.parent.parent)
-                   if (d / "config.toml").is_file()), None)
+    from .loader import find_run_config
+
+    config = find_run_config(run_dir)
     if config is not None:
         try:
             data = tomllib.loads(config.read_text())
@@ -81,6 +81,13 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
         meta = {"drone": env.get("drone", "racer"), "control_hz": env.get("control_hz", 50),
                 "backend": train.get("backend"), "track": train.get("track"),
                 "seed": train.get("seed")}
+        if train.get("normalize_obs", True) and not stats.is_file():
+            raise IcarusUserError(
+                f"{model}: its run ({config}) trained with normalize_obs = true, but "
+                f"{stats.name} is missing beside the model; without it the pilot would fly on "
+                "unnormalized observations. Export a checkpoint that has it (each "
+                "checkpoints/step_N/ does)"
+            )
     return model, stats if stats.is_file() else None, meta
 
 

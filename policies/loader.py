@@ -73,29 +73,112 @@ def _refuse_pickle(path: Path) -> None:
     )
 
 
-def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False) -> Any:
+def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False,
+                warn: Callable[[str], None] | None = None, strict: bool = False) -> Any:
     """A policy for ``env``: a name in ``NAMED_POLICIES``, or a path (``resolve_policy_path``).
 
     Weights-only ``.npz`` pilots never unpickle. A ``.zip`` model does, so it is refused
     unless ``allow_pickle`` says the caller trusts it. The policy's observation and action
-    sizes are checked against the env's.
+    sizes are checked against the env's; a pilot that records another drone or control
+    rate than the env's is reported through ``warn`` (default: ``warnings.warn``), or
+    refused with ``strict``. A ``.zip`` of a run that normalized observations needs its
+    ``vecnormalize.pkl``.
     """
-    if spec in NAMED_POLICIES:
+    if spec in NAMED_POLICIES and spec != "pretrained":
         return NAMED_POLICIES[spec](env)
-    path = resolve_policy_path(spec)
+    path = PRETRAINED if spec == "pretrained" else resolve_policy_path(spec)
+    meta: dict[str, Any] = {}
     if path.suffix == ".npz":
         from .sb3 import NumpyPilot
 
         pilot = NumpyPilot(path)
+        meta = pilot.meta
     else:
         if not allow_pickle:
             _refuse_pickle(path)
         from .sb3 import SB3Pilot
 
         vecnormalize = path.parent / "vecnormalize.pkl"
+        run_config = _run_config_of(path)
+        if run_config is not None:
+            meta = {"drone": run_config.get("env", {}).get("drone", "racer"),
+                    "control_hz": run_config.get("env", {}).get("control_hz", 50)}
+            if run_config.get("train", {}).get("normalize_obs", True) and not \
+                    vecnormalize.is_file():
+                raise IcarusUserError(
+                    f"{path}: its run trained with normalize_obs = true, but "
+                    f"{vecnormalize} is missing; without it the pilot would fly on "
+                    "unnormalized observations"
+                )
         pilot = SB3Pilot(path, vecnormalize if vecnormalize.is_file() else None)
     check_policy_sizes(pilot, path, env)
+    differences = pilot_differences(meta, env)
+    if differences:
+        message = (f"policy {spec} was made for another world than this env: "
+                   + "; ".join(differences))
+        if strict:
+            raise IcarusUserError(message + " (drop --strict to fly it anyway)")
+        if warn is None:
+            import warnings
+
+            warnings.warn(message, stacklevel=2)
+        else:
+            warn(message)
     return pilot
+
+
+def pilot_differences(meta: dict[str, Any], env: DroneRacingEnv) -> list[str]:
+    """What differs between the drone and control rate a pilot records and ``env``'s."""
+    from icarus.drone import resolve_drone
+
+    out = []
+    recorded = meta.get("drone_params") or meta.get("drone")
+    if recorded is not None:
+        try:
+            drone = resolve_drone(recorded)
+        except IcarusUserError:
+            drone = None
+        if drone is None:
+            out.append(f"drone {meta.get('drone')!r} (unknown here) vs {env.drone.name!r}")
+        elif drone.model_copy(update={"name": env.drone.name, "description": "",
+                                      "source": ""}) != \
+                env.drone.model_copy(update={"description": "", "source": ""}):
+            fields = [k for k, v in drone.to_dict().items()
+                      if k not in ("name", "description", "source")
+                      and env.drone.to_dict().get(k) != v]
+            out.append(f"drone {drone.name!r} vs {env.drone.name!r} (differs in "
+                       f"{', '.join(fields)})")
+    hz = meta.get("control_hz")
+    if hz is not None and int(hz) != env.config.control_hz:
+        out.append(f"control rate {hz} Hz vs {env.config.control_hz} Hz")
+    return out
+
+
+def find_run_config(path: Path) -> Path | None:
+    """The config.toml of the training run ``path`` belongs to: the run directory itself, or
+    a file in it, in its ``final/`` or in a ``checkpoints/step_N/``."""
+    folder = path if path.is_dir() else path.parent
+    return next((d / "config.toml" for d in (folder, folder.parent, folder.parent.parent)
+                 if (d / "config.toml").is_file()), None)
+
+
+def _run_config_of(path: Path) -> dict[str, Any] | None:
+    from icarus.files import read_toml
+
+    config = find_run_config(path)
+    return None if config is None else read_toml(config, "run config")
+
+
+def run_env_table(spec: str) -> tuple[dict[str, Any], Path] | None:
+    """The ``[env]`` table of the training run behind a ``--policy`` path, and its file."""
+    if spec in NAMED_POLICIES:
+        return None
+    config = find_run_config(Path(spec))
+    if config is None:
+        return None
+    from icarus.files import read_toml
+
+    return dict(read_toml(config, "run config").get("env", {})), config
 
 
 def check_policy_sizes(pilot: Any, path: Path, env: DroneRacingEnv) -> None:

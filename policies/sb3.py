@@ -279,6 +279,12 @@ class NumpyPilot:
                 f"{path}: not a readable pilot file ({type(exc).__name__}: {exc}); "
                 "re-export it with `icarus export RUN --format weights`"
             ) from None
+        if self.meta.get("normalized_obs") and mean is None:
+            raise IcarusUserError(
+                f"{path}: the pilot was trained on normalized observations but the file holds "
+                "no observation statistics (obs_mean, obs_var); re-export it from its run with "
+                "`icarus export RUN --format weights`"
+            )
         shapes_ok = all(w.ndim == 2 for w in self.weights) and all(
             b.shape == (w.shape[0],) for w, b in zip(self.weights, self.biases, strict=True))
         if not shapes_ok:
@@ -326,6 +332,7 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
         arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
     norm = _ObsNormalizer.from_file(vecnormalize_path)
     info = {"layers": len(linears), "activation": activation, **(meta or {})}
+    info["normalized_obs"] = norm.mean is not None
     if norm.mean is not None:
         arrays["obs_mean"], arrays["obs_var"] = norm.mean, norm.var
         info.update(clip_obs=norm.clip, epsilon=norm.epsilon)

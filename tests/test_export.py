@@ -121,3 +121,59 @@ def test_export_of_a_directory_without_a_model(tmp_path):
                                            str(tmp_path / "x.npz"))
 
 
+
+
+def test_missing_observation_statistics_are_refused_by_name(run, tmp_path):
+    """A run that normalized observations exports and flies only with its statistics."""
+    import shutil
+
+    broken = tmp_path / "run"
+    shutil.copytree(run, broken)
+    for stats in broken.rglob("vecnormalize.pkl"):
+        stats.unlink()
+    message = _user_error("export", str(broken / "final" / "model.zip"))
+    assert "vecnormalize.pkl" in message and "normalize_obs" in message
+    message = _user_error("eval", "--policy", str(broken / "final" / "model.zip"),
+                          "--allow-pickle", "--episodes", "1")
+    assert "vecnormalize.pkl" in message
+    # a weights file that lost its statistics says so too
+    with np.load(run / "pilot.npz", allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k not in ("obs_mean", "obs_var")}
+    stripped = tmp_path / "stripped.npz"
+    np.savez(stripped, **arrays)
+    assert "observation statistics" in _user_error("eval", "--policy", str(stripped),
+                                                   "--episodes", "1")
+
+
+def test_a_pilot_flown_on_another_drone_or_rate_is_named(run):
+    result = CliRunner().invoke(app, ["eval", "--policy", str(run / "pilot.npz"), "--drone",
+                                      "crazyflie", "--episodes", "1", "--quiet"])
+    assert result.exit_code == 0
+    assert "drone 'racer' vs 'crazyflie'" in result.output and "mass" in result.output
+    message = _user_error("eval", "--policy", str(run / "pilot.npz"), "--config",
+                          str(run / "config.toml"), "--episodes", "1", "--strict",
+                          "--drone", "crazyflie")
+    assert "another world" in message
+    from icarus import make_env
+    from icarus.policies.loader import load_policy, pilot_differences
+
+    env = make_env("mujoco", "straight-3", control_hz=100, physics_hz=500)
+    seen: list[str] = []
+    load_policy(str(run / "pilot.npz"), env, warn=seen.append)
+    assert seen and "control rate 50 Hz vs 100 Hz" in seen[0]
+    same = make_env("mujoco", "straight-3")
+    assert pilot_differences({"drone": "racer", "control_hz": 50}, same) == []
+
+
+def test_eval_of_a_run_flies_the_runs_env_config(run, tmp_path):
+    """The tiny run trained with 1 s episodes: eval flies 1 s episodes unless told."""
+    report = tmp_path / "eval.json"
+    _invoke("eval", "--policy", str(run), "--episodes", "2", "--json", str(report), "--quiet")
+    data = json.loads(report.read_text())
+    assert data["episode_time"] == 1.0 and str(run / "config.toml") in data["env_config"]
+    _invoke("eval", "--policy", str(run), "--episodes", "2", "--json", str(report), "--quiet",
+            "--episode-time", "3")
+    data = json.loads(report.read_text())
+    assert data["episode_time"] == 3.0 and "--episode-time" in data["env_config"]
+    _invoke("eval", "--policy", "scripted", "--episodes", "1", "--json", str(report), "--quiet")
+    assert json.loads(report.read_text())["env_config"] == "defaults"
