@@ -385,9 +385,9 @@ def train(
         out = Path("runs") / f"{Path(t.track).stem}-seed{t.seed}"
     try:
         run = run_training(run_config, out, resume=resume is not None, quiet=quiet)
-    except TrainingInterrupted as exc:  # Ctrl-C: a checkpoint was saved; no traceback
+    except TrainingInterrupted as exc:  # Ctrl-C or SIGTERM: a checkpoint was saved
         err_console.print(str(exc), highlight=False, markup=False, soft_wrap=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(exc.exit_code) from None
     if t.eval_episodes > 0:
         report = evaluate_run(run, t.eval_episodes)
         if not quiet:

@@ -56,10 +56,11 @@ def get_backend(name: str) -> type[DroneRacingEnv]:
             raise IcarusUserError(f"unknown backend {name!r}{did_you_mean(name, eps)}")
         try:
             cls = eps[name].load()
-        except ImportError as exc:
+        except Exception as exc:  # a plugin's import may raise anything: one line, not a trace
             raise IcarusUserError(
                 f"backend {name!r} is registered as {eps[name].value!r} but could not be "
-                f"imported ({exc}); install its package or fix the entry point"
+                f"imported ({type(exc).__name__}: {exc}); install its package (and its "
+                "dependencies) or fix the entry point; --debug shows the traceback"
             ) from exc
     if not (isinstance(cls, type) and issubclass(cls, DroneRacingEnv)):
         raise IcarusUserError(

@@ -15,9 +15,10 @@ that ``--resume`` would pick; the newest ``keep_checkpoints`` are kept.
 ``state.json`` carries the step count, the curriculum's stage and counters and
 why it was written (``periodic``, ``interrupt``, ``final``).
 
-Fault tolerance: Ctrl-C inside ``learn`` saves a checkpoint at the current step
-and raises ``TrainingInterrupted`` (a ``KeyboardInterrupt``; the CLI prints
-where it is and exits with 130). ``--resume`` checks the newest checkpoint's
+Fault tolerance: Ctrl-C (SIGINT) or SIGTERM (a scheduler ending a job) inside
+``learn`` saves a checkpoint at the current step and raises
+``TrainingInterrupted`` (a ``KeyboardInterrupt``; the CLI prints where it is
+and exits with 130 for SIGINT, 143 for SIGTERM). ``--resume`` checks the newest checkpoint's
 files before loading (``state.json`` parses, ``model.zip`` passes its CRCs,
 ``vecnormalize.pkl`` unpickles); a damaged one is reported on stderr, moved
 aside to ``checkpoints/.corrupt-step_N`` and the previous one is used.
@@ -53,12 +54,17 @@ PARTIAL_PREFIXES = (".tmp-", ".old-")  # folders of a write in progress (or kill
 
 
 class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C during training: a checkpoint was saved at ``checkpoint`` first."""
+    """Ctrl-C or SIGTERM during training: a checkpoint was saved at ``checkpoint`` first.
 
-    def __init__(self, checkpoint: Path, steps: int, run_dir: Path) -> None:
+    ``exit_code`` is the shell's convention for the signal: 130 (SIGINT), 143 (SIGTERM)."""
+
+    def __init__(self, checkpoint: Path, steps: int, run_dir: Path,
+                 signum: int = signal.SIGINT) -> None:
         self.checkpoint, self.steps, self.run_dir = checkpoint, steps, run_dir
+        self.exit_code = 128 + int(signum)
+        name = signal.Signals(signum).name
         super().__init__(
-            f"interrupted at step {steps}: checkpoint saved to {checkpoint}; "
+            f"interrupted ({name}) at step {steps}: checkpoint saved to {checkpoint}; "
             f"continue with: icarus train --resume {run_dir}"
         )
 
@@ -440,18 +446,33 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so ``learn`` stops like on Ctrl-C."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise _Terminated()
+
+
 @contextmanager
-def _sigint_ignored():
-    """No second Ctrl-C while the interrupt checkpoint is being written (main thread only)."""
+def _signal_handlers(handlers: dict[int, Any]):
+    """Install ``handlers`` (signal -> handler) for the block (main thread only)."""
     try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        previous = {signum: signal.signal(signum, handler) for signum, handler in
+                    handlers.items()}
     except ValueError:  # not the main thread
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _sigint_ignored():
+    """No second Ctrl-C or SIGTERM while the interrupt checkpoint is being written."""
+    return _signal_handlers({signal.SIGINT: signal.SIG_IGN, signal.SIGTERM: signal.SIG_IGN})
 
 
 def _make_venv(config: RunConfig, track: str):
@@ -603,13 +624,17 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
 
     remaining = t.steps - int(model.num_timesteps)
     interrupted: Path | None = None
+    signum = signal.SIGINT
     try:
         if remaining > 0:
             run._learn_t0 = time.time()
             try:
-                model.learn(total_timesteps=remaining, callback=CallbackList(chain),
-                            reset_num_timesteps=not resume, progress_bar=False)
-            except KeyboardInterrupt:
+                with _signal_handlers({signal.SIGTERM: _raise_terminated}):
+                    model.learn(total_timesteps=remaining, callback=CallbackList(chain),
+                                reset_num_timesteps=not resume, progress_bar=False)
+            except KeyboardInterrupt as exc:
+                if isinstance(exc, _Terminated):
+                    signum = signal.SIGTERM
                 # Ctrl-C: keep what was learned. The weights and optimizer are those of the
                 # last update; the steps of a rollout in progress count as done.
                 with _sigint_ignored():
@@ -625,7 +650,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
             _merge_csv([previous, progress], progress)
             previous.unlink()
     if interrupted is not None:
-        raise TrainingInterrupted(interrupted, int(model.num_timesteps), out)
+        raise TrainingInterrupted(interrupted, int(model.num_timesteps), out, signum)
     run.save_final()
     return run
 

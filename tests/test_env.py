@@ -7,6 +7,7 @@ from gymnasium.vector import AutoresetMode
 
 import icarus
 from icarus.backends.mujoco import MujocoRaceEnv
+from icarus.backends.pybullet import PybulletRaceEnv
 from icarus.errors import IcarusUserError
 from icarus.policies.scripted import ScriptedPilot
 
@@ -210,12 +211,27 @@ class BlowUpMidStep(MujocoRaceEnv):
         super().physics_step(command)
 
 
-def test_a_blow_up_stays_in_its_own_env(tmp_path, monkeypatch):
+class BlowUpMidStepPybullet(PybulletRaceEnv):
+    """The same on PyBullet: drone 1's angular velocity is NaN when the period starts."""
+
+    blown = False
+
+    def physics_step(self, command):
+        if not self.blown:
+            self.blown = True
+            self._reset_velocity(self._bodies[1], [0.0, 0.0, 0.0], [float("nan"), 0.0, 0.0])
+            self._fresh = False
+        super().physics_step(command)
+
+
+@pytest.mark.parametrize("broken, healthy", [(BlowUpMidStep, MujocoRaceEnv),
+                                             (BlowUpMidStepPybullet, PybulletRaceEnv)])
+def test_a_blow_up_stays_in_its_own_env(tmp_path, monkeypatch, broken, healthy):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its NaN warning to MUJOCO_LOG.TXT in the cwd
-    env = BlowUpMidStep(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
+    env = broken(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
+                 start_yaw_noise=0.0)
+    reference = healthy(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
                         start_yaw_noise=0.0)
-    reference = MujocoRaceEnv(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
-                              start_yaw_noise=0.0)
     obs, _ = env.reset()
     ref, _ = reference.reset()
     obs, _, term, _, info = env.step(hover_actions(env))
@@ -224,6 +240,10 @@ def test_a_blow_up_stays_in_its_own_env(tmp_path, monkeypatch):
     assert info["crash_cause"][1] == "non_finite_state"
     np.testing.assert_array_equal(obs[[0, 2]], ref[[0, 2]])  # the others did not notice
     assert np.isfinite(obs).all()
+    for _ in range(20):  # and fly on exactly like the healthy twin
+        obs, _, term, _, info = env.step(hover_actions(env))
+        ref, *_ = reference.step(hover_actions(reference))
+        np.testing.assert_array_equal(obs[[0, 2]], ref[[0, 2]])
 
 
 def test_episode_shorter_than_a_control_period_is_rejected():

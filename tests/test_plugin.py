@@ -135,3 +135,27 @@ def test_backends_guide_shows_the_tested_code() -> None:
     guide = (Path(__file__).parents[1] / "docs" / "backends.md").read_text()
     for path in ("pyproject.toml", "icarus_toy_backend/__init__.py"):
         assert (PLUGIN_DIR / path).read_text() in guide, f"docs/backends.md is out of date: {path}"
+
+
+@pytest.mark.parametrize("error", ["ImportError('no module jax')", "RuntimeError('no GPU')",
+                                   "SyntaxError('bad plugin')"])
+def test_a_plugin_that_fails_to_import_is_one_line(tmp_path, monkeypatch, error) -> None:
+    from importlib import metadata
+
+    from icarus import registry
+
+    (tmp_path / "broken_plugin.py").write_text(f"raise {error}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    entry = metadata.EntryPoint("broken", "broken_plugin:Env", registry.BACKEND_GROUP)
+    monkeypatch.setattr(registry, "_entry_points", lambda: {"broken": entry})
+    from typer.testing import CliRunner
+
+    from icarus.cli import app
+
+    result = CliRunner().invoke(app, ["check-backend", "broken"])
+    from icarus.errors import IcarusUserError
+
+    assert isinstance(result.exception, IcarusUserError), result.output
+    message = str(result.exception)
+    assert "broken_plugin:Env" in message and error.split("(")[0] in message
+    assert "\n" not in message

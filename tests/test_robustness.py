@@ -97,6 +97,23 @@ def _run(run_dir: Path) -> Run:
 # --- Ctrl-C -----------------------------------------------------------------------------
 
 
+def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
+    """A scheduler's SIGTERM loses nothing either: a checkpoint, one line, exit 143."""
+    run_dir = tmp_path / "run"
+    proc = _start_training(run_dir, _config_file(tmp_path))
+    run = Run(config=load_run_config(_config_file(tmp_path)), out=run_dir)
+    _wait_for_checkpoints(proc, run, 1)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "SIGTERM" in lines[0] and "Traceback" not in stderr, stderr
+    newest = run.checkpoints()[-1]
+    assert json.loads((newest / "state.json").read_text())["reason"] == "interrupt"
+    assert checkpoint_problem(newest) is None
+
+
 def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     proc = _start_training(run_dir, _config_file(tmp_path))
