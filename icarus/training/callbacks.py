@@ -1,0 +1,162 @@
+"""SB3 callbacks of a training run: race metrics, the progress bar, periodic checkpoints."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from ..reward import COMPONENTS
+
+if TYPE_CHECKING:
+    from .checkpoints import Run
+
+
+# --- callbacks ---------------------------------------------------------------------------
+
+
+class RaceMetricsCallback(BaseCallback):
+    """Log race statistics and every reward component from the episode-end ``info``.
+
+    Per rollout (over the episodes that finished in it): ``race/success_rate``,
+    ``race/crash_rate``, ``race/gates_passed_mean``, ``race/avg_speed_at_gates``
+    and ``reward/<component>`` (the mean per-episode sum of each component; they
+    add up to the mean episode return).
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._reset()
+        self.last: dict[str, float] = {}
+
+    def _reset(self) -> None:
+        self.episodes = 0
+        self.successes = 0
+        self.crashes = 0
+        self.gates = 0
+        self.speeds: list[float] = []
+        self.components = dict.fromkeys(COMPONENTS, 0.0)
+
+    def _on_step(self) -> bool:
+        dones = self.locals.get("dones")
+        if dones is None or not np.any(dones):
+            return True
+        infos = self.locals["infos"]
+        for i in np.flatnonzero(dones):
+            info = infos[i]
+            if "gates_passed" not in info:
+                continue
+            self.episodes += 1
+            self.successes += bool(info["success"])
+            self.crashes += info["crash_cause"] != "none"
+            self.gates += int(info["gates_passed"])
+            if info["speed"] is not None:
+                self.speeds.append(float(info["speed"]))
+            for name, value in info["reward_components"].items():
+                self.components[name] += value
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.episodes == 0:
+            return
+        n = self.episodes
+        stats = {
+            "race/success_rate": self.successes / n,
+            "race/crash_rate": self.crashes / n,
+            "race/gates_passed_mean": self.gates / n,
+            "race/episodes": float(n),
+        }
+        # NaN (a gap in TensorBoard) when no gate was passed: a speed of 0 would be a lie.
+        stats["race/avg_speed_at_gates"] = float(np.mean(self.speeds)) if self.speeds else np.nan
+        for name, total in self.components.items():
+            stats[f"reward/{name}"] = total / n
+        for key, value in stats.items():
+            self.logger.record(key, value)
+        self.last = stats
+        self._reset()
+
+
+class ProgressCallback(BaseCallback):
+    """A rich progress bar with steps/s and ETA; shows stage and recent success."""
+
+    def __init__(self, total_steps: int, metrics: RaceMetricsCallback,
+                 curriculum: Any | None = None) -> None:
+        super().__init__()
+        self.total_steps = total_steps
+        self.metrics = metrics
+        self.curriculum = curriculum
+        self._progress = None
+        self._task = None
+
+    def _on_training_start(self) -> None:
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._progress = Progress(
+            TextColumn("[bold]train[/bold] {task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]} steps/s"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self._progress.start()
+        self._task = self._progress.add_task(
+            self._description(), total=self.total_steps, completed=self.num_timesteps, rate="-"
+        )
+        self._t0, self._s0 = time.time(), self.num_timesteps
+
+    def _description(self) -> str:
+        parts = []
+        if self.curriculum is not None:
+            parts.append(f"stage {self.curriculum.stage} {self.curriculum.track}")
+        if "race/success_rate" in self.metrics.last:
+            parts.append(f"success {100 * self.metrics.last['race/success_rate']:.0f}%")
+            parts.append(f"gates {self.metrics.last['race/gates_passed_mean']:.2f}")
+        return " ".join(parts) or "-"
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        elapsed = max(time.time() - self._t0, 1e-9)
+        rate = (self.num_timesteps - self._s0) / elapsed
+        self._progress.update(self._task, completed=self.num_timesteps, rate=f"{rate:,.0f}",
+                              description=self._description())
+
+    def _on_training_end(self) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, completed=self.num_timesteps)
+            self._progress.stop()
+
+
+class CheckpointCallback(BaseCallback):
+    """Every ``every`` steps, at the start of a rollout (after an update), save a checkpoint."""
+
+    def __init__(self, run: Run) -> None:
+        super().__init__()
+        self.run = run
+        self.next_at = 0
+
+    def _on_training_start(self) -> None:
+        every = self.run.config.train.checkpoint_every
+        self.next_at = (self.num_timesteps // every + 1) * every
+
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps >= self.next_at:
+            self.run.save_checkpoint()
+            every = self.run.config.train.checkpoint_every
+            self.next_at = (self.num_timesteps // every + 1) * every
+
+    def _on_step(self) -> bool:
+        return True

@@ -1,0 +1,181 @@
+"""``train``: PPO on the batched env with the run's callbacks; ``evaluate_run``."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from ..config import RunConfig
+from ..errors import IcarusUserError
+from .callbacks import CheckpointCallback, ProgressCallback, RaceMetricsCallback
+from .checkpoints import Run
+from .csvlog import merge_csv
+from .resume import prepare_out_dir
+from .signals import (
+    Terminated,
+    TrainingInterrupted,
+    raise_terminated,
+    signal_handlers,
+    signals_ignored,
+)
+
+
+def _make_venv(config: RunConfig, track: str):
+    from .. import make_env
+    from ..policies.sb3 import RaceVecEnv
+
+    t = config.train
+    env = make_env(t.backend, track, num_envs=t.num_envs, seed=t.seed, config=config.env)
+    return RaceVecEnv(env)
+
+
+def _check_recipe(config: RunConfig, track: str) -> None:
+    from ..track import get_track
+
+    if get_track(track).task == "hover" and config.env.reward.alive <= 0:
+        raise IcarusUserError(
+            f"track {track!r} is a hover task: hovering earns no progress, so with "
+            "[env.reward] alive = 0 nothing pays for staying up; set alive > 0 "
+            "(e.g. alive = 2.0, as in configs/hover.toml)"
+        )
+
+
+def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = False,
+          callbacks: list[BaseCallback] | None = None) -> Run:
+    """Train (or continue, with ``resume``) the run in ``out``; returns the finished run."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from ..curriculum.callback import CurriculumCallback
+    from ..policies.sb3 import build_ppo, install_schedule
+
+    t, cur = config.train, config.curriculum
+    if t.torch_threads:
+        torch.set_num_threads(t.torch_threads)
+    run = Run(config=config, out=out)
+    state: dict[str, Any] = {}
+    checkpoint: Path | None = None
+    if resume:
+        checkpoint, state = run.resume_checkpoint()
+        run.wall_time = float(state.get("wall_time", 0.0))
+    else:
+        prepare_out_dir(out)
+    (out / "config.toml").write_text(config.to_toml())
+
+    if cur.enabled:
+        curriculum = CurriculumCallback(cur.stage_tracks(t.track), cur.window, cur.threshold,
+                                        cur.lr_decay, cur.confirm)
+        if state.get("curriculum"):
+            curriculum.load_state_dict(state["curriculum"])
+        track = curriculum.track
+        for stage_track in curriculum.stages:
+            _check_recipe(config, stage_track)
+    else:
+        curriculum = None
+        track = t.track
+    _check_recipe(config, track)
+    run.curriculum = curriculum
+
+    venv = _make_venv(config, track)
+    if checkpoint is not None and (checkpoint / "vecnormalize.pkl").is_file():
+        venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
+        venv.training = True
+    elif t.normalize_obs or t.normalize_reward:
+        venv = VecNormalize(venv, norm_obs=t.normalize_obs, norm_reward=t.normalize_reward,
+                            clip_obs=t.clip_obs, gamma=t.gamma)
+    run.venv = venv
+
+    if checkpoint is not None:
+        model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu")
+        # load() re-seeds torch and the env with the run's seed; continue with fresh streams
+        # instead of replaying the first rollout's noise.
+        model.set_random_seed(t.seed + int(model.num_timesteps))
+        install_schedule(model, t.learning_rate, t.lr_schedule,
+                         curriculum.lr_factor if curriculum else 1.0)
+    else:
+        model = build_ppo(venv, t)
+    run.model = model
+    # SB3's CSV writer truncates progress.csv: keep the earlier sessions' rows aside and
+    # merge them back in front when this session ends.
+    progress, previous = out / "tb" / "progress.csv", out / "tb" / "progress-previous.csv"
+    if resume and progress.is_file():
+        if previous.is_file():  # a session that died before its merge
+            merge_csv([previous, progress], previous)
+        else:
+            progress.replace(previous)
+    if resume and previous.is_file():
+        # Rows logged after the checkpoint (a killed session's lost steps) are redone now.
+        merge_csv([previous], previous, max_steps=int(model.num_timesteps))
+    model.set_logger(configure(str(out / "tb"), ["tensorboard", "csv"]))
+
+    metrics = RaceMetricsCallback()
+    chain: list[BaseCallback] = [metrics]
+    if curriculum is not None:
+        chain.append(curriculum)
+    chain.append(CheckpointCallback(run))
+    if not quiet:
+        chain.append(ProgressCallback(t.steps, metrics, curriculum))
+    chain += callbacks or []
+
+    remaining = t.steps - int(model.num_timesteps)
+    interrupted: Path | None = None
+    signum = signal.SIGINT
+    try:
+        if remaining > 0:
+            run._learn_t0 = time.time()
+            try:
+                with signal_handlers({signal.SIGTERM: raise_terminated}):
+                    model.learn(total_timesteps=remaining, callback=CallbackList(chain),
+                                reset_num_timesteps=not resume, progress_bar=False)
+            except KeyboardInterrupt as exc:
+                if isinstance(exc, Terminated):
+                    signum = signal.SIGTERM
+                # Ctrl-C: keep what was learned. The weights and optimizer are those of the
+                # last update; the steps of a rollout in progress count as done.
+                with signals_ignored():
+                    for cb in chain:
+                        if isinstance(cb, ProgressCallback):
+                            cb._on_training_end()
+                    interrupted = run.save_checkpoint("interrupt")
+            run.wall_time += time.time() - run._learn_t0
+            run._learn_t0 = None
+    finally:
+        model.logger.close()
+        if previous.is_file():
+            merge_csv([previous, progress], progress)
+            previous.unlink()
+    if interrupted is not None:
+        raise TrainingInterrupted(interrupted, int(model.num_timesteps), out, signum)
+    run.save_final()
+    return run
+
+
+def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
+    """Fly the exported pilot on the run's final track and config; write ``eval.json``."""
+    from .. import make_env
+    from ..evaluation import evaluate, summarize, write_report
+    from ..policies.sb3 import NumpyPilot
+
+    c = run.config
+    track = run.track_spec()
+    pilot_path = run.out / "pilot.npz"
+    results = evaluate(
+        lambda n: make_env(c.train.backend, track, num_envs=n, seed=seed, config=c.env),
+        lambda env: NumpyPilot(pilot_path),
+        episodes=episodes,
+        seed=seed,
+    )
+    report = summarize(results, {
+        "policy": str(pilot_path), "backend": c.train.backend, "track": track, "seed": seed,
+        "drone": c.env.drone_name, "episode_time": c.env.episode_time,
+        "train_steps": int(run.model.num_timesteps), "train_wall_time_s": round(run.wall_time, 1),
+        "curriculum": run.curriculum.state_dict() if run.curriculum else None,
+    })
+    write_report(report, run.out / "eval.json")
+    return report
