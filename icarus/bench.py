@@ -222,7 +222,8 @@ def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> d
 
     from . import make_env
     from .config import TrainConfig
-    from .policies.sb3 import RaceVecEnv, build_ppo
+    from .policies.ppo import build_ppo
+    from .policies.vecenv import RaceVecEnv
 
     train = TrainConfig()
     if train.torch_threads:

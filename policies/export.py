@@ -94,8 +94,6 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
 def export_weights(run: Path, out: Path, drone: str | dict = "racer",
                    control_hz: int = 50) -> Path:
     """Write the weights-only ``.npz`` pilot of ``run``."""
-    from .sb3 import export_pilot
-
     model, stats, meta = _run_files(run)
     meta = {**meta, **interface_meta(meta.get("drone", drone), meta.get("control_hz", control_hz))}
     return export_pilot(model, stats, out, meta=meta)
@@ -170,4 +168,36 @@ def export_onnx(run: Path, out: Path, drone: str | dict = "racer",
         entry.key, entry.value = key, json.dumps(value)
     onnx.save(model, str(partial))
     partial.replace(out)
+    return out
+
+
+def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
+                 meta: dict[str, Any] | None = None) -> Path:
+    """Write the actor of a PPO model and its observation statistics as a small ``.npz``."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from .pilots import ObsNormalizer
+
+    model = PPO.load(str(model_path), device="cpu")
+    policy = model.policy
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    linears.append(policy.action_net)
+    activation = "tanh" if any(
+        isinstance(m, torch.nn.Tanh) for m in policy.mlp_extractor.policy_net
+    ) else "relu"
+    arrays: dict[str, np.ndarray] = {}
+    for i, layer in enumerate(linears):
+        arrays[f"w{i}"] = layer.weight.detach().numpy().astype(np.float32)
+        arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
+    norm = ObsNormalizer.from_file(vecnormalize_path)
+    info = {"layers": len(linears), "activation": activation, **(meta or {})}
+    info["normalized_obs"] = norm.mean is not None
+    if norm.mean is not None:
+        arrays["obs_mean"], arrays["obs_var"] = norm.mean, norm.var
+        info.update(clip_obs=norm.clip, epsilon=norm.epsilon)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp.npz")
+    np.savez_compressed(tmp, meta=np.array(json.dumps(info)), **arrays)
+    tmp.replace(out)
     return out

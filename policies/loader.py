@@ -20,7 +20,7 @@ PRETRAINED = Path(__file__).parent / "pretrained" / "straight3.npz"
 
 
 def _pretrained(env: DroneRacingEnv) -> Any:
-    from .sb3 import NumpyPilot
+    from .pilots import NumpyPilot
 
     return NumpyPilot(PRETRAINED)
 
@@ -89,14 +89,14 @@ def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False,
     path = PRETRAINED if spec == "pretrained" else resolve_policy_path(spec)
     meta: dict[str, Any] = {}
     if path.suffix == ".npz":
-        from .sb3 import NumpyPilot
+        from .pilots import NumpyPilot
 
         pilot = NumpyPilot(path)
         meta = pilot.meta
     else:
         if not allow_pickle:
             _refuse_pickle(path)
-        from .sb3 import SB3Pilot
+        from .pilots import SB3Pilot
 
         vecnormalize = path.parent / "vecnormalize.pkl"
         run_config = _run_config_of(path)

@@ -90,7 +90,7 @@ class Run:
         return folder
 
     def save_final(self) -> Path:
-        from ..policies.sb3 import export_pilot
+        from ..policies.export import export_pilot
 
         folder = self.out / "final"
         self._write(folder, "final")

@@ -26,7 +26,7 @@ from .signals import (
 
 def _make_venv(config: RunConfig, track: str):
     from .. import make_env
-    from ..policies.sb3 import RaceVecEnv
+    from ..policies.vecenv import RaceVecEnv
 
     t = config.train
     env = make_env(t.backend, track, num_envs=t.num_envs, seed=t.seed, config=config.env)
@@ -53,7 +53,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     from stable_baselines3.common.vec_env import VecNormalize
 
     from ..curriculum.callback import CurriculumCallback
-    from ..policies.sb3 import build_ppo, install_schedule
+    from ..policies.ppo import build_ppo, install_schedule
 
     t, cur = config.train, config.curriculum
     if t.torch_threads:
@@ -160,7 +160,7 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     """Fly the exported pilot on the run's final track and config; write ``eval.json``."""
     from .. import make_env
     from ..evaluation import evaluate, summarize, write_report
-    from ..policies.sb3 import NumpyPilot
+    from ..policies.pilots import NumpyPilot
 
     c = run.config
     track = run.track_spec()

@@ -1,0 +1,130 @@
+"""``RaceVecEnv``: one batched ``DroneRacingEnv`` presented to stable-baselines3 as a ``VecEnv``.
+
+The env is a gymnasium ``VectorEnv`` with SAME_STEP autoreset. The two vector
+APIs differ (SB3 wants ``dones`` and a list of per-env info dicts with
+``terminal_observation``; gymnasium gives ``terminated``/``truncated`` and a
+dict of arrays), so one must never be passed as the other.
+
+At the end of each episode the per-env info holds, besides SB3's keys
+(``terminal_observation``, ``TimeLimit.truncated``, ``episode`` = {r, l, t},
+``is_success``), the race statistics: ``gates_passed``, ``success``,
+``crash_cause``, ``lap_time``, ``speed`` (mean speed at its gate passages,
+m/s, None without passage) and ``reward_components`` (the episode's sum of
+each reward component). Callbacks read these; they never reach into the env.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from icarus.env import DroneRacingEnv
+from icarus.reward import COMPONENTS
+from icarus.track import Track
+
+
+class RaceVecEnv(VecEnv):
+    """SB3 ``VecEnv`` over one batched ``DroneRacingEnv`` (all drones step together)."""
+
+    def __init__(self, env: DroneRacingEnv):
+        self.env = env
+        self._actions: np.ndarray | None = None
+        n = env.num_envs
+        self._episode_return = np.zeros(n)
+        self._episode_length = np.zeros(n, dtype=np.int64)
+        self._components = {name: np.zeros(n) for name in COMPONENTS}
+        self._t0 = time.time()
+        super().__init__(n, env.single_observation_space, env.single_action_space)
+
+    # --- the racing-specific method the curriculum calls --------------------------------
+
+    def set_track(self, track: str | Track) -> None:
+        """Fly ``track`` from now on; call ``reset`` next (episodes in flight are dropped)."""
+        self.env.set_track(track)
+
+    def track_name(self) -> str:
+        """Name of the track being flown."""
+        return self.env.track.name
+
+    # --- VecEnv -------------------------------------------------------------------------
+
+    def reset(self) -> np.ndarray:
+        seed = self._seeds[0]
+        obs, _ = self.env.reset(seed=seed)
+        self._reset_seeds()
+        self._episode_return[:] = 0.0
+        self._episode_length[:] = 0
+        for acc in self._components.values():
+            acc[:] = 0.0
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, info = self.env.step(self._actions)
+        dones = terminated | truncated
+        self._episode_return += reward
+        self._episode_length += 1
+        for name, value in info["reward_components"].items():
+            self._components[name] += value
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if dones.any():
+            now = round(time.time() - self._t0, 6)
+            speed_sum = info["speed_at_gates_sum"]
+            for i in np.flatnonzero(dones):
+                gates = int(info["gates_passed"][i])
+                lap = float(info["lap_time"][i])
+                infos[i] = {
+                    "terminal_observation": info["final_obs"][i],
+                    "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
+                    "episode": {
+                        "r": float(self._episode_return[i]),
+                        "l": int(self._episode_length[i]),
+                        "t": now,
+                    },
+                    "is_success": bool(info["success"][i]),
+                    "gates_passed": gates,
+                    "success": bool(info["success"][i]),
+                    "crash_cause": str(info["crash_cause"][i]),
+                    "lap_time": None if np.isnan(lap) else lap,
+                    "speed": float(speed_sum[i]) / gates if gates > 0 else None,
+                    "reward_components": {
+                        name: float(acc[i]) for name, acc in self._components.items()
+                    },
+                }
+            self._episode_return[dones] = 0.0
+            self._episode_length[dones] = 0
+            for acc in self._components.values():
+                acc[dones] = 0.0
+        return obs, reward, dones, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        count = len(list(self._get_indices(indices)))
+        if attr_name == "render_mode":
+            return [None] * count
+        return [getattr(self.env, attr_name)] * count
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(
+            f"RaceVecEnv: drones share one env, so {attr_name!r} cannot be set per env"
+        )
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
+        """Call a method of this adapter (e.g. ``set_track``) once; one result per env."""
+        count = len(list(self._get_indices(indices)))
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result] * count
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(list(self._get_indices(indices)))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None] * self.num_envs
