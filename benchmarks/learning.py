@@ -33,19 +33,6 @@ BENCHMARKS = {
 }
 
 
-def read_scalars(tb_dir: Path) -> dict[str, tuple[list[float], list[float]]]:
-    """Every scalar of every TensorBoard event file in ``tb_dir`` (all sessions of a run)."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    merged: dict[str, dict[int, float]] = {}
-    for events in sorted(tb_dir.glob("events.out.tfevents.*")):
-        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
-        acc.Reload()
-        for tag in acc.Tags()["scalars"]:
-            merged.setdefault(tag, {}).update({e.step: e.value for e in acc.Scalars(tag)})
-    return {tag: (sorted(v), [v[k] for k in sorted(v)]) for tag, v in merged.items()}
-
-
 def plot_curve(tb_dir: Path, out: Path, title: str) -> None:
     """success rate, gates passed and episode return against steps, as one small PNG."""
     import matplotlib
@@ -53,11 +40,13 @@ def plot_curve(tb_dir: Path, out: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from icarus.plotting import read_scalars
+
     scalars = read_scalars(tb_dir)
 
     def series(key: str):
         xs, ys = scalars.get(key, ([], []))
-        return [x / 1e6 for x in xs], ys
+        return [x / 1e6 for x in xs], list(ys)
 
     fig, axes = plt.subplots(1, 3, figsize=(10, 2.8), dpi=80)
     for ax, key, label in zip(

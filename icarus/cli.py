@@ -544,27 +544,23 @@ def bench(
         console.print(f"scaling plot written to {plot}")
 
 
-def _fmt(value: Any, unit: str = "") -> str:
-    if value is None:
-        return "-"
-    return f"{value:.2f}{unit}" if isinstance(value, float) else f"{value}{unit}"
-
-
 def print_report(report: dict[str, Any]) -> None:
+    from .evaluation import fmt
+
     m = report["metrics"]
     table = Table(title=f"{report['policy']} on {report['track']} ({report['backend']}), "
                         f"{report['episodes']} episodes, seed {report['seed']}")
     table.add_column("metric")
     table.add_column("value", justify="right")
-    table.add_row("success rate", _fmt(m["success_rate_pct"], " %"))
-    table.add_row("gates completed", _fmt(m["gates_completed_pct"], " %"))
-    table.add_row("crash rate", _fmt(m["crash_rate_pct"], " %"))
-    table.add_row("avg lap time", _fmt(m["avg_lap_time"], " s"))
-    table.add_row("best lap time", _fmt(m["best_lap_time"], " s"))
-    table.add_row("avg speed at gates", _fmt(m["avg_speed_at_gates"], " m/s"))
-    table.add_row("avg episode reward", _fmt(m["avg_episode_reward"]))
+    table.add_row("success rate", fmt(m["success_rate_pct"], unit=" %"))
+    table.add_row("gates completed", fmt(m["gates_completed_pct"], unit=" %"))
+    table.add_row("crash rate", fmt(m["crash_rate_pct"], unit=" %"))
+    table.add_row("avg lap time", fmt(m["avg_lap_time"], unit=" s"))
+    table.add_row("best lap time", fmt(m["best_lap_time"], unit=" s"))
+    table.add_row("avg speed at gates", fmt(m["avg_speed_at_gates"], unit=" m/s"))
+    table.add_row("avg episode reward", fmt(m["avg_episode_reward"]))
     for k, pct in enumerate(m["gate_reach_pct"]):
-        table.add_row(f"  reached gate {k + 1}", _fmt(pct, " %"))
+        table.add_row(f"  reached gate {k + 1}", fmt(pct, unit=" %"))
     if m["crash_causes"]:
         table.add_row("crash causes", ", ".join(f"{k}: {v}" for k, v in m["crash_causes"].items()))
     console.print(table)

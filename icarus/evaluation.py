@@ -164,3 +164,10 @@ def write_report(report: dict[str, Any], path: Path, results: list[EpisodeResult
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=2) + "\n")
     tmp.replace(path)
+
+
+def fmt(value: Any, spec: str = ".2f", unit: str = "") -> str:
+    """A report value for a table or a title: '-' for None, ``spec`` for floats."""
+    if value is None:
+        return "-"
+    return f"{value:{spec}}{unit}" if isinstance(value, float) else f"{value}{unit}"

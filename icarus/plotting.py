@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import IcarusUserError
+from .evaluation import fmt
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -225,22 +226,18 @@ def _setup_views(plt, track: Track, paths: list[np.ndarray], width: float, dpi: 
     return fig, top, side, cax
 
 
-def _fmt(value: Any, spec: str, unit: str) -> str:
-    return "-" if value is None else f"{value:{spec}}{unit}"
-
-
 def headline(report: dict[str, Any]) -> str:
     """The report's key numbers as two title lines."""
     m = report.get("metrics", {})
     first = (f"{report.get('policy', '?')} on {report.get('track', '?')} "
              f"({report.get('backend', '?')}), {report.get('episodes', '?')} episodes, "
              f"seed {report.get('seed', '?')}")
-    second = (f"success {_fmt(m.get('success_rate_pct'), '.0f', ' %')}  |  "
-              f"crash {_fmt(m.get('crash_rate_pct'), '.0f', ' %')}  |  "
-              f"gates {_fmt(m.get('gates_completed_pct'), '.0f', ' %')}  |  "
-              f"lap avg {_fmt(m.get('avg_lap_time'), '.2f', ' s')}, "
-              f"best {_fmt(m.get('best_lap_time'), '.2f', ' s')}  |  "
-              f"speed at gates {_fmt(m.get('avg_speed_at_gates'), '.1f', ' m/s')}")
+    second = (f"success {fmt(m.get('success_rate_pct'), '.0f', ' %')}  |  "
+              f"crash {fmt(m.get('crash_rate_pct'), '.0f', ' %')}  |  "
+              f"gates {fmt(m.get('gates_completed_pct'), '.0f', ' %')}  |  "
+              f"lap avg {fmt(m.get('avg_lap_time'), '.2f', ' s')}, "
+              f"best {fmt(m.get('best_lap_time'), '.2f', ' s')}  |  "
+              f"speed at gates {fmt(m.get('avg_speed_at_gates'), '.1f', ' m/s')}")
     return first + "\n" + second
 
 
