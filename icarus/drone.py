@@ -334,14 +334,10 @@ def get_preset(name: str) -> DroneParams:
 
 def load_drone_file(path: Path) -> DroneParams:
     """A drone TOML file; errors name the file, the field, the value and the fix."""
-    from .files import read_toml
+    from .files import load_toml_model
 
-    data = read_toml(path, "drone", "; `icarus drones show racer --toml` prints an example")
-    data.setdefault("name", path.stem)
-    try:
-        return DroneParams.model_validate(data)
-    except ValidationError as exc:
-        raise IcarusUserError(format_validation_error(exc, str(path))) from None
+    return load_toml_model(path, DroneParams, "drone",
+                           "; `icarus drones show racer --toml` prints an example")
 
 
 def resolve_drone(spec: str | Path | dict | DroneParams) -> DroneParams:

@@ -27,6 +27,21 @@ def read_toml(path: Path, what: str, empty_hint: str = "") -> dict[str, Any]:
     return data
 
 
+def load_toml_model(path: Path, model: type, what: str, empty_hint: str = ""):
+    """A TOML file validated as the pydantic ``model`` (its ``name`` defaults to the file's
+    stem); every problem in one line naming the file, the field, the value and the fix."""
+    from pydantic import ValidationError
+
+    from .errors import format_validation_error
+
+    data = read_toml(path, what, empty_hint)
+    data.setdefault("name", path.stem)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise IcarusUserError(format_validation_error(exc, str(path))) from None
+
+
 def write_toml(data: dict[str, Any]) -> str:
     """``data`` as TOML text (tomli-w: strings escaped, tables nested).
 

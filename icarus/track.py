@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from .errors import IcarusUserError, format_validation_error
+from .errors import IcarusUserError
 
 Vec3 = tuple[float, float, float]
 
@@ -379,11 +379,6 @@ def get_track(name_or_path: str | Path | Track) -> Track:
 
 def load_track_file(path: Path) -> Track:
     """Read and validate a TOML track; errors name the file, the field and the fix."""
-    from .files import read_toml
+    from .files import load_toml_model
 
-    data = read_toml(path, "track", "; see docs/tracks.md for the format")
-    data.setdefault("name", path.stem)
-    try:
-        return Track.model_validate(data)
-    except ValidationError as exc:
-        raise IcarusUserError(format_validation_error(exc, str(path))) from None
+    return load_toml_model(path, Track, "track", "; see docs/tracks.md for the format")

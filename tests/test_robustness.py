@@ -90,6 +90,15 @@ def _wait_for_checkpoints(proc: subprocess.Popen, run: Run, n: int, timeout: flo
         time.sleep(0.05)
 
 
+def _training_with_checkpoints(tmp_path: Path, n: int) -> tuple[subprocess.Popen, Run, Path]:
+    """A training child that has written ``n`` checkpoints: (process, run, run directory)."""
+    run_dir = tmp_path / "run"
+    proc = _start_training(run_dir, _config_file(tmp_path))
+    run = Run(config=load_run_config(_config_file(tmp_path)), out=run_dir)
+    _wait_for_checkpoints(proc, run, n)
+    return proc, run, run_dir
+
+
 def _run(run_dir: Path) -> Run:
     return Run(config=load_run_config(run_dir / "config.toml"), out=run_dir)
 
@@ -99,10 +108,7 @@ def _run(run_dir: Path) -> Run:
 
 def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
     """A scheduler's SIGTERM loses nothing either: a checkpoint, one line, exit 143."""
-    run_dir = tmp_path / "run"
-    proc = _start_training(run_dir, _config_file(tmp_path))
-    run = Run(config=load_run_config(_config_file(tmp_path)), out=run_dir)
-    _wait_for_checkpoints(proc, run, 1)
+    proc, run, run_dir = _training_with_checkpoints(tmp_path, 1)
     time.sleep(0.3)
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
@@ -115,10 +121,7 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> None:
-    run_dir = tmp_path / "run"
-    proc = _start_training(run_dir, _config_file(tmp_path))
-    run = Run(config=load_run_config(_config_file(tmp_path)), out=run_dir)
-    _wait_for_checkpoints(proc, run, 1)
+    proc, run, run_dir = _training_with_checkpoints(tmp_path, 1)
     time.sleep(0.3)  # into the next rollout
     periodic = max(_steps(p) for p in run.checkpoints())
     proc.send_signal(signal.SIGINT)
@@ -150,10 +153,7 @@ def test_sigkill_loses_at_most_one_checkpoint_interval(tmp_path: Path) -> None:
     ``checkpoint_every``, after the update, so the steps logged after the newest checkpoint
     are at most ``checkpoint_every`` rounded up to whole rollouts (here 1024 = 2 rollouts).
     The killed run may also have had one rollout in flight that it never logged."""
-    run_dir = tmp_path / "run"
-    proc = _start_training(run_dir, _config_file(tmp_path))
-    run = Run(config=load_run_config(_config_file(tmp_path)), out=run_dir)
-    _wait_for_checkpoints(proc, run, 2)
+    proc, run, run_dir = _training_with_checkpoints(tmp_path, 2)
     time.sleep(0.7)
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=60)
