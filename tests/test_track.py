@@ -120,3 +120,40 @@ def test_unknown_track_names_suggest_a_close_one():
         get_track("nowhere/track.toml")
     with pytest.raises(IcarusUserError, match="gate count must be"):
         get_track("straight-0")
+
+
+AWKWARD = ['Bob\'s "track"', "back\\slash [x] = {y}", "tab\tand\nnewline", "ünïcødé ✈", ""]
+
+
+def _every_builtin_and_generated_track() -> list[str]:
+    from icarus.track import _FAMILIES, _FIXED
+
+    names = [f"{family}-{n}" for family in _FAMILIES for n in (3, 7)]
+    return names + list(_FIXED) + [f"random-{n}-seed{s}" for n, s in ((4, 1), (9, 12))]
+
+
+@pytest.mark.parametrize("name", _every_builtin_and_generated_track())
+def test_every_track_round_trips_through_toml_with_awkward_strings(name, tmp_path):
+    import tomllib
+
+    base = get_track(name)
+    for text in AWKWARD:
+        track = base.model_copy(update={"name": text or "x", "description": text})
+        written = track.to_toml()
+        tomllib.loads(written)  # valid TOML
+        path = tmp_path / "t.toml"
+        path.write_text(written, encoding="utf-8")
+        assert load_track_file(path) == track
+
+
+def test_run_config_round_trips_with_awkward_strings(tmp_path):
+    from icarus.config import RunConfig, load_run_config
+    from icarus.drone import RACER
+
+    for text in AWKWARD[:4]:
+        drone = RACER.model_copy(update={"name": text, "source": text})
+        config = RunConfig.model_validate({"env": {"drone": drone.to_dict()},
+                                           "train": {"track": f"tracks/{text}.toml"}})
+        path = tmp_path / "run.toml"
+        path.write_text(config.to_toml(), encoding="utf-8")
+        assert load_run_config(path) == config
