@@ -76,7 +76,56 @@ class _BoxInertiaPybullet(PybulletRaceEnv):
             self._client.changeDynamics(body, -1, localInertiaDiagonal=box)
 
 
-@pytest.mark.parametrize("broken", [_DampedPybullet, _BoxInertiaPybullet])
+def _wrap_dynamics_step(env, wrap) -> None:
+    """Replace ``env.dynamics.step`` by ``wrap(original, command, rotmat, v, omega)``."""
+    original = env.dynamics.step
+    env.dynamics.step = lambda command, rotmat, v, omega: wrap(original, command, rotmat, v,
+                                                                omega)
+
+
+class _WorldRatePybullet(PybulletRaceEnv):
+    """The rate loop fed the world-frame angular velocity (PyBullet reports it so)."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+        _wrap_dynamics_step(self, lambda step, c, r, v, w: step(
+            c, r, v, np.einsum("nij,nj->ni", r, w)))
+
+
+class _UnrotatedTorquePybullet(PybulletRaceEnv):
+    """The body torque applied as if it were a world torque."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+
+        def wrap(step, c, r, v, w):
+            force, torque_world = step(c, r, v, w)
+            return force, np.einsum("nji,nj->ni", r, torque_world)
+
+        _wrap_dynamics_step(self, wrap)
+
+
+class _HeavyPybullet(PybulletRaceEnv):
+    """The body 5 % heavier than the drone the controller assumes."""
+
+    def physics_init(self) -> None:
+        super().physics_init()
+        for body in self._bodies:
+            self._client.changeDynamics(body, -1, mass=1.05 * self.drone.mass)
+
+
+#: Engine-side modelling mistakes the parity tolerance must catch (docs/results.md,
+#: "Backend parity"; `python benchmarks/parity_bugs.py` prints the table).
+INJECTED_BUGS = {
+    "PyBullet's default damping 0.04 left on": _DampedPybullet,
+    "inertia taken from the collision box": _BoxInertiaPybullet,
+    "rate loop fed world-frame angular velocity": _WorldRatePybullet,
+    "body torque applied unrotated in the world frame": _UnrotatedTorquePybullet,
+    "mass 5 % high": _HeavyPybullet,
+}
+
+
+@pytest.mark.parametrize("broken", list(INJECTED_BUGS.values()), ids=list(INJECTED_BUGS))
 def test_tolerance_catches_a_broken_backend(monkeypatch, broken) -> None:
     monkeypatch.setitem(registry._extra_backends, "broken", broken)
     ok, problems = compare_backends("mujoco", "broken").within()
@@ -155,7 +204,15 @@ class _DoubleLatencyPybullet(PybulletRaceEnv):
         self.dynamics.step = step
 
 
-@pytest.mark.parametrize("broken", [_WorldDragPybullet, _DoubleLatencyPybullet])
+#: Mistakes in applying the drone model, caught with every effect of the model on.
+INJECTED_MODEL_BUGS = {
+    "drag from the world-frame velocity, applied in the world": _WorldDragPybullet,
+    "command latency applied twice": _DoubleLatencyPybullet,
+}
+
+
+@pytest.mark.parametrize("broken", list(INJECTED_MODEL_BUGS.values()),
+                         ids=list(INJECTED_MODEL_BUGS))
 def test_parity_catches_drone_model_bugs(monkeypatch, broken) -> None:
     monkeypatch.setitem(registry._extra_backends, "broken", broken)
     ok, problems = compare_backends("mujoco", "broken", drone=_full_drone()).within()

@@ -55,3 +55,15 @@ def test_readme_python_example_runs():
     assert code
     for snippet in code:
         exec(compile(snippet, "README.md", "exec"), {})
+
+
+def test_readme_links_stay_inside_the_repository():
+    """A user who clones the repository has every page the README points at."""
+    links = re.findall(r"\]\(([^)#]+)", README)
+    assert links
+    for link in links:
+        if link.startswith(("http://", "https://")):
+            continue
+        target = (ROOT / link).resolve()
+        assert ROOT in target.parents or target == ROOT, f"{link} leaves the repository"
+        assert target.exists(), f"{link} does not exist"
