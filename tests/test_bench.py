@@ -46,3 +46,24 @@ def test_bench_sb3_part_shape():
     assert obs.shape == (8, 39)
     env.step_async(None)
     assert env.step_wait()[0].shape == (8, 39)
+
+
+def test_every_recorded_result_names_its_command_and_commit():
+    """docs/results.md quotes benchmarks/results/*.json: each says how to reproduce it."""
+    import re
+    from pathlib import Path
+
+    results = sorted((Path(__file__).parents[1] / "benchmarks" / "results").glob("*.json"))
+    assert results
+    for path in results:
+        data = json.loads(path.read_text())
+        assert data.get("command", "").startswith(("icarus ", "python benchmarks/")), path.name
+        assert re.fullmatch(r"[0-9a-f]{7,40}(\+dirty)?", data.get("commit", "")), path.name
+
+
+def test_provenance_names_the_command_and_the_code():
+    from icarus.bench import provenance
+
+    record = provenance("python benchmarks/learning.py hover --seed 0")
+    assert record["command"] == "python benchmarks/learning.py hover --seed 0"
+    assert record["commit"] != ""

@@ -8,23 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny import tiny_config
 from typer.testing import CliRunner
 
 from icarus.cli import app
 from icarus.errors import IcarusUserError
 
-TINY = """
-[env]
-episode_time = 1.0
-
-[train]
-num_envs = 16
-n_steps = 32
-batch_size = 256
-n_epochs = 2
-checkpoint_every = 1024
-eval_episodes = 0
-"""
+TINY = tiny_config()
 
 
 def _user_error(*args: str) -> str:

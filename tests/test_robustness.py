@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tiny import tiny_config
 from typer.testing import CliRunner
 
 from icarus.cli import app
@@ -29,20 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EVERY = 1024
 ROLLOUT = 16 * 32
 
-TINY = f"""
-[env]
-episode_time = 1.0
-
-[train]
-num_envs = 16
-n_steps = 32
-batch_size = 256
-n_epochs = 2
-net_arch = [64, 64]
-checkpoint_every = {EVERY}
-keep_checkpoints = 5
-eval_episodes = 0
-"""
+TINY = tiny_config(net_arch=[64, 64], checkpoint_every=EVERY, keep_checkpoints=5)
 
 
 def _config_file(tmp: Path) -> Path:

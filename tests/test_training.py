@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny import tiny_config
 from typer.testing import CliRunner
 
 from icarus.cli import app
@@ -14,24 +15,7 @@ from icarus.config import load_run_config
 from icarus.errors import IcarusUserError
 from icarus.reward import COMPONENTS
 
-# Small enough for seconds: 16 drones, 32-step rollouts, 1 s episodes so some end.
-TINY = """
-[env]
-episode_time = 1.0
-
-[train]
-num_envs = 16
-n_steps = 32
-batch_size = 256
-n_epochs = 2
-checkpoint_every = 1024
-keep_checkpoints = 2
-eval_episodes = 4
-
-[curriculum]
-enabled = true
-stages = [3, 5]
-"""
+TINY = tiny_config({"enabled": True, "stages": [3, 5]}, keep_checkpoints=2, eval_episodes=4)
 
 REQUIRED_TAGS = {
     *(f"reward/{name}" for name in COMPONENTS),
@@ -216,7 +200,8 @@ def test_train_and_resume_on_a_track_file(tmp_path: Path) -> None:
     track = tmp_path / "my-track.toml"
     track.write_text(get_track("straight-3").model_copy(update={"name": "mine"}).to_toml())
     config = tmp_path / "tiny.toml"
-    config.write_text(TINY.replace("enabled = true", "enabled = false"))
+    config.write_text(tiny_config({"enabled": False, "stages": [3, 5]}, keep_checkpoints=2,
+                                  eval_episodes=4))
     out = tmp_path / "run"
     _invoke("train", "--steps", "600", "--out", str(out), "--config", str(config),
             "--track", str(track), "--quiet")
