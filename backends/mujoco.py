@@ -20,7 +20,6 @@ import mujoco
 import numpy as np
 
 from icarus.drone import DroneParams
-from icarus.dynamics import DroneDynamics
 from icarus.env import DroneRacingEnv
 from icarus.state import GRAVITY, DroneState, quat_to_rotmat
 
@@ -76,7 +75,8 @@ class MujocoRaceEnv(DroneRacingEnv):
         self._qpos = self.data.qpos.reshape(n, 7)  # views into MuJoCo's buffers
         self._qvel = self.data.qvel.reshape(n, 6)
         self._xfrc = self.data.xfrc_applied[1:]  # body 0 is the world
-        self.dynamics = DroneDynamics(self.drone, n, self.physics_dt)
+        self._dof_m0 = self.model.dof_M0.reshape(n, 6)  # a view: mass, mass, mass, Ixx, Iyy, Izz
+        self.dynamics = self.drone_dynamics()
 
     def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         self._qpos[env_ids, 0:3] = state.position
@@ -84,7 +84,16 @@ class MujocoRaceEnv(DroneRacingEnv):
         self._qvel[env_ids, 0:3] = state.velocity
         self._qvel[env_ids, 3:6] = state.angular_velocity
         self.data.qacc_warmstart[:] = 0.0
-        self.dynamics.reset(env_ids, state.angular_velocity)
+        if self.randomized:  # this episode's drones: bodies and drone model
+            batch = self.drone_batch
+            self.model.body_mass[env_ids + 1] = batch.mass[env_ids, 0]
+            self.model.body_inertia[env_ids + 1] = batch.inertia[env_ids]
+            # MuJoCo keeps the (constant) mass matrix of a "simple" free body in dof_M0,
+            # computed when the model is compiled: set it too (mj_setConst would, at ~10 ms
+            # for 256 drones per reset)
+            self._dof_m0[env_ids, 0:3] = batch.mass[env_ids]
+            self._dof_m0[env_ids, 3:6] = batch.inertia[env_ids]
+        self.dynamics.reset(env_ids, state.angular_velocity, refresh=self.randomized)
 
     def physics_step(self, command: np.ndarray) -> None:
         qpos, qvel, xfrc = self._qpos, self._qvel, self._xfrc

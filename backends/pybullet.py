@@ -37,7 +37,6 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from icarus.dynamics import DroneDynamics
 from icarus.env import DroneRacingEnv
 from icarus.state import (
     GRAVITY,
@@ -145,7 +144,7 @@ class PybulletRaceEnv(DroneRacingEnv):
         self._reset_pose = client.resetBasePositionAndOrientation
         self._reset_velocity = client.resetBaseVelocity
 
-        self.dynamics = DroneDynamics(params, n, self.physics_dt)
+        self.dynamics = self.drone_dynamics()
         # Engine-side state, refreshed by ``_read`` (world frame, scalar-last quaternion).
         self._pos = np.zeros((n, 3))
         self._quat_xyzw = np.zeros((n, 4))
@@ -173,11 +172,15 @@ class PybulletRaceEnv(DroneRacingEnv):
         quat_wxyz = state.quaternion / np.linalg.norm(state.quaternion, axis=1, keepdims=True)
         quat = quat_wxyz_to_xyzw(quat_wxyz)
         omega_world = body_to_world(quat_to_rotmat(quat_wxyz), state.angular_velocity)
+        batch = self.drone_batch
         for row, i in enumerate(env_ids):
             body = self._bodies[i]
+            if self.randomized:  # this episode's drone
+                self._client.changeDynamics(body, -1, mass=float(batch.mass[i, 0]),
+                                            localInertiaDiagonal=batch.inertia[i].tolist())
             self._reset_pose(body, state.position[row].tolist(), quat[row].tolist())
             self._reset_velocity(body, state.velocity[row].tolist(), omega_world[row].tolist())
-        self.dynamics.reset(env_ids, state.angular_velocity)
+        self.dynamics.reset(env_ids, state.angular_velocity, refresh=self.randomized)
         self._fresh = False
 
     def physics_step(self, command: np.ndarray) -> None:

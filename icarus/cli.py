@@ -241,6 +241,10 @@ def eval_cmd(
         bool, typer.Option("--strict", help="Refuse a pilot made for another drone or "
                                             "control rate (default: a warning).")
     ] = False,
+    no_randomize: Annotated[
+        bool, typer.Option("--no-randomize", help="Fly the nominal drone: no domain "
+                                                  "randomization, whatever the run or config.")
+    ] = False,
 ) -> None:
     """Fly a policy for some episodes and report gates, success, crashes and lap times.
 
@@ -259,11 +263,12 @@ def eval_cmd(
     run_env = run_env_table(policy)
     env_config = env_config_from(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
-        random_start_gate=random_start_gate,
+        random_start_gate=random_start_gate, randomize={} if no_randomize else None,
     )
     given = [f"--{k.replace('_', '-')}" for k, v in (
         ("drone", drone), ("episode_time", episode_time),
-        ("random_start_gate", random_start_gate)) if v is not None]
+        ("random_start_gate", random_start_gate), ("no_randomize", no_randomize or None))
+        if v is not None]
     env_source = " < ".join(
         ["defaults"] + ([f"run {run_env[1]}"] if run_env else [])
         + ([f"--config {config}"] if config else []) + ([" ".join(given)] if given else []))
@@ -292,7 +297,8 @@ def eval_cmd(
         results,
         {"policy": policy, "backend": backend, "track": track_obj.name, "seed": seed,
          "drone": env_config.drone_name, "episode_time": env_config.episode_time,
-         "env_config": env_source},
+         "env_config": env_source,
+         "randomize": env_config.randomize.model_dump(exclude_none=True)},
     )
     if json_out is not None:
         write_report(report, json_out)

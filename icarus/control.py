@@ -11,9 +11,14 @@ it into motor forces with the shared drone model of ``icarus.dynamics``
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .drone import DroneParams
+
+if TYPE_CHECKING:
+    from .dynamics import DroneBatch
 from .errors import IcarusUserError
 
 # Command columns: mass-normalized collective thrust (m/s^2), then body rates (rad/s).
@@ -32,11 +37,14 @@ def check_actions_finite(actions: np.ndarray) -> None:
         )
 
 
-def action_to_command(actions: np.ndarray, params: DroneParams) -> np.ndarray:
-    """(N, 4) actions in [-1, 1] (clipped) -> (N, 4) CTBR commands."""
+def action_to_command(actions: np.ndarray, params: DroneParams | DroneBatch) -> np.ndarray:
+    """(N, 4) actions in [-1, 1] (clipped) -> (N, 4) CTBR commands.
+
+    ``params``: one drone, or a ``DroneBatch`` (each env's own thrust range: the same
+    throttle gives a drone with more thrust more acceleration)."""
     a = np.clip(actions, -1.0, 1.0)
     command = np.empty(a.shape, dtype=np.float64)
-    command[:, 0] = (a[:, 0] + 1.0) * 0.5 * params.max_collective_accel
+    command[:, 0] = (a[:, 0] + 1.0) * 0.5 * np.reshape(params.max_collective_accel, -1)
     command[:, 1:] = a[:, 1:] * np.asarray(params.max_body_rate)
     return command
 

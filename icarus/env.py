@@ -35,6 +35,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .control import action_to_command, check_actions_finite
 from .drone import PRESETS, DroneParams, resolve_drone
+from .dynamics import DroneBatch, DroneDynamics
+from .dynamics.randomize import RandomizeConfig, draw
 from .errors import IcarusUserError, format_validation_error
 from .observation import LOOKAHEAD_GATES, OBS_DIM, build_observation
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events, lookahead_gates
@@ -78,6 +80,11 @@ class EnvConfig(BaseModel):
         description="Hover task: success if within this distance of the target at the time limit.",
     )
     reward: RewardConfig = Field(default_factory=RewardConfig)
+    randomize: RandomizeConfig = Field(
+        default_factory=RandomizeConfig,
+        description="Domain randomization: per-episode, per-drone draws (icarus.dynamics."
+        "randomize); empty: none.",
+    )
 
     @field_validator("drone", mode="before")
     @classmethod
@@ -152,6 +159,14 @@ class DroneRacingEnv(VectorEnv):
         self.shaper = RewardShaper(self.config.reward, self.num_envs)
         self._set_track_arrays()
         n = self.num_envs
+        self.drone_batch = DroneBatch.from_params(self.drone, self.num_envs)
+        self.randomized = bool(self.config.randomize.active)
+        if self.randomized:
+            self.config.randomize.check_against(self.drone)
+        self._draws: dict[str, np.ndarray] = {}
+        self._imu_std = np.tile([self.config.imu_accel_noise, self.config.imu_gyro_noise],
+                                (self.num_envs, 1))  # (N, 2): accelerometer, gyro
+        self._imu_bias = np.zeros((self.num_envs, 6))  # accelerometer xyz, gyro xyz
         self._seed_streams(seed)
         self._obs = np.zeros((n, OBS_DIM), dtype=np.float32)
         self._state = DroneState.zeros(n)
@@ -199,6 +214,15 @@ class DroneRacingEnv(VectorEnv):
     def physics_close(self) -> None:
         """Release engine resources (optional)."""
 
+    def drone_dynamics(self) -> DroneDynamics:
+        """The shared drone model for an engine backend: one instance for every drone,
+        reading ``self.drone_batch`` (the per-env figures, randomized per episode) at the
+        physics rate. Engine backends call it in ``physics_init``."""
+        max_latency = (self.config.randomize.max_latency(self.drone) if self.randomized
+                       else 0.0)
+        return DroneDynamics(self.drone, self.num_envs, self.physics_dt, self.drone_batch,
+                             max_latency)
+
     # --- gymnasium API ----------------------------------------------------------------
 
     def reset(
@@ -233,7 +257,7 @@ class DroneRacingEnv(VectorEnv):
             )
         check_actions_finite(actions)
         prev = self._state
-        self.physics_step(action_to_command(actions, self.drone))
+        self.physics_step(action_to_command(actions, self.drone_batch))
         state = self.physics_state()
         finite = state.is_finite()
         if not finite.all():  # keep NaN out of observations and rewards
@@ -322,6 +346,8 @@ class DroneRacingEnv(VectorEnv):
             "speed_at_gates_sum": self._gate_speed_sum.copy(),
             "episode_done": done,
         }
+        if self.randomized:  # the draws of the episode each env flew this step
+            info["randomization"] = self.randomization()
         obs = self._observe(rpy=rpy)
         if done.any():
             info["final_obs"] = obs.copy()
@@ -340,10 +366,35 @@ class DroneRacingEnv(VectorEnv):
 
     def _seed_streams(self, seed: int | None) -> None:
         """One generator per random source, so turning one on leaves the others unchanged:
-        start poses (``_rng``, seeded as it always was) and sensor noise (``_sensor_rng``)."""
+        start poses (``_rng``, seeded as it always was), sensor noise (``_sensor_rng``) and
+        the randomization draws (``_drone_rng``)."""
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        self._sensor_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
+        sensor, drone = np.random.SeedSequence(seed).spawn(2)
+        self._sensor_rng = np.random.default_rng(sensor)
+        self._drone_rng = np.random.default_rng(drone)
+
+    def _randomize(self, ids: np.ndarray) -> None:
+        """New draws for envs ``ids``: the drone batch rows (the backend's reset then applies
+        them to its bodies and drone model) and the IMU's noise and bias."""
+        cfg = self.config
+        draws = draw(cfg.randomize, self.drone, self._drone_rng, ids.size,
+                     {"imu_accel_noise": cfg.imu_accel_noise,
+                      "imu_gyro_noise": cfg.imu_gyro_noise})
+        sensors = {k: draws.pop(k) for k in list(draws) if k.startswith("imu_")}
+        self.drone_batch.apply(ids, draws)
+        for column, name in enumerate(("imu_accel_noise", "imu_gyro_noise")):
+            if name in sensors:
+                self._imu_std[ids, column] = sensors[name][:, 0]
+        for part, name in ((slice(0, 3), "imu_accel_bias"), (slice(3, 6), "imu_gyro_bias")):
+            if name in sensors:
+                self._imu_bias[ids, part] = sensors[name]
+        for name, value in {**draws, **sensors}.items():
+            self._draws.setdefault(name, np.zeros((self.num_envs, value.shape[1])))[ids] = value
+
+    def randomization(self) -> dict[str, np.ndarray]:
+        """The draws of each env's current episode: field -> (N, k) (empty: none)."""
+        return {name: value.copy() for name, value in self._draws.items()}
 
     def _specific_force_at_rest(self, ids: np.ndarray) -> None:
         """A (re)started drone's IMU reads gravity's reaction, as if it had been held still."""
@@ -410,6 +461,8 @@ class DroneRacingEnv(VectorEnv):
         if ids.size == 0:
             return None
         start, course_index = self._start_states(ids)
+        if self.randomized:
+            self._randomize(ids)
         self.physics_reset(ids, start)
         ta = self.track_arrays
         target = course_index % ta.num_gates
@@ -433,12 +486,15 @@ class DroneRacingEnv(VectorEnv):
         rotmat = quat_to_rotmat(s.quaternion)
         specific_force = self._specific_force[rows]
         gyro = s.angular_velocity
-        if cfg.imu_accel_noise > 0:
+        std, bias = self._imu_std[rows], self._imu_bias[rows]
+        if cfg.imu_accel_noise > 0 or "imu_accel_noise" in self._draws:
             specific_force = specific_force + self._sensor_rng.normal(
-                0.0, cfg.imu_accel_noise, specific_force.shape
-            )
-        if cfg.imu_gyro_noise > 0:
-            gyro = gyro + self._sensor_rng.normal(0.0, cfg.imu_gyro_noise, gyro.shape)
+                0.0, 1.0, specific_force.shape) * std[:, :1]
+        if cfg.imu_gyro_noise > 0 or "imu_gyro_noise" in self._draws:
+            gyro = gyro + self._sensor_rng.normal(0.0, 1.0, gyro.shape) * std[:, 1:]
+        if "imu_accel_bias" in self._draws or "imu_gyro_bias" in self._draws:
+            specific_force = specific_force + bias[:, :3]
+            gyro = gyro + bias[:, 3:]
         course_index, steps = self._course_index[rows], self._steps[rows]
         ahead = lookahead_gates(course_index, ta, LOOKAHEAD_GATES)
         out = self._obs if ids is None else np.empty((ids.size, OBS_DIM), dtype=np.float32)

@@ -9,8 +9,10 @@ At the end of each episode the per-env info holds, besides SB3's keys
 (``terminal_observation``, ``TimeLimit.truncated``, ``episode`` = {r, l, t},
 ``is_success``), the race statistics: ``gates_passed``, ``success``,
 ``crash_cause``, ``lap_time``, ``speed`` (mean speed at its gate passages,
-m/s, None without passage) and ``reward_components`` (the episode's sum of
-each reward component). Callbacks read these; they never reach into the env.
+m/s, None without passage), ``reward_components`` (the episode's sum of
+each reward component) and, with domain randomization, ``randomization`` (the
+episode's draws, field -> list). Callbacks read these; they never reach into
+the env.
 """
 
 from __future__ import annotations
@@ -97,6 +99,10 @@ class RaceVecEnv(VecEnv):
                         name: float(acc[i]) for name, acc in self._components.items()
                     },
                 }
+                if "randomization" in info:  # the finished episode's drone and sensor draws
+                    infos[i]["randomization"] = {
+                        name: value[i].tolist() for name, value in info["randomization"].items()
+                    }
             self._episode_return[dones] = 0.0
             self._episode_length[dones] = 0
             for acc in self._components.values():

@@ -15,16 +15,20 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..drone import DroneParams
+from ..state import GRAVITY
 
 
 @dataclass
 class DroneBatch:
     mass: np.ndarray  # (N, 1) kg
+    thrust_to_weight: np.ndarray  # (N, 1)
+    idle_thrust_fraction: np.ndarray  # (N, 1)
+    max_body_rate: np.ndarray  # (N, 3) rad/s, the command range
     inertia: np.ndarray  # (N, 3) kg m^2, principal
     arm: np.ndarray  # (N, 1) m, centre to motor
     yaw_torque_coeff: np.ndarray  # (N, 1) m
-    max_motor_thrust: np.ndarray  # (N, 1) N
-    idle_motor_thrust: np.ndarray  # (N, 1) N
+    max_motor_thrust: np.ndarray  # (N, 1) N, derived: thrust_to_weight * mass * g / 4
+    idle_motor_thrust: np.ndarray  # (N, 1) N, derived: idle_thrust_fraction * max_motor_thrust
     motor_tau_up: np.ndarray  # (N, 1) s
     motor_tau_down: np.ndarray  # (N, 1) s
     rate_latency: np.ndarray  # (N, 1) s
@@ -51,6 +55,9 @@ class DroneBatch:
 
         return cls(
             mass=col(params.mass),
+            thrust_to_weight=col(params.thrust_to_weight),
+            idle_thrust_fraction=col(params.idle_thrust_fraction),
+            max_body_rate=axes(params.max_body_rate),
             inertia=axes(params.inertia),
             arm=col(params.arm_length),
             yaw_torque_coeff=col(params.yaw_torque_coeff),
@@ -74,6 +81,21 @@ class DroneBatch:
     @property
     def num(self) -> int:
         return self.mass.shape[0]
+
+    @property
+    def max_collective_accel(self) -> np.ndarray:
+        """(N, 1) mass-normalized thrust at full throttle, m/s^2."""
+        return self.thrust_to_weight * GRAVITY
+
+    def apply(self, env_ids: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        """Set rows ``env_ids`` of the named fields (randomization draws) and the derived
+        motor limits; fields not named keep their values."""
+        for name, value in values.items():
+            getattr(self, name)[env_ids] = value
+        self.max_motor_thrust[env_ids] = (self.thrust_to_weight[env_ids] * self.mass[env_ids]
+                                          * GRAVITY / 4.0)
+        self.idle_motor_thrust[env_ids] = (self.idle_thrust_fraction[env_ids]
+                                           * self.max_motor_thrust[env_ids])
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name) for f in fields(self)

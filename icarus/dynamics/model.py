@@ -27,7 +27,10 @@ class DroneDynamics:
     """
 
     def __init__(self, params: DroneParams, num_envs: int, dt: float,
-                 batch: DroneBatch | None = None):
+                 batch: DroneBatch | None = None, max_latency: float = 0.0):
+        """``batch``: the per-drone figures (default: every drone ``params``); it may change
+        between episodes (randomization), and ``reset`` re-reads the rows it resets.
+        ``max_latency``: the longest command delay (s) a reset may bring."""
         if not dt > 0:
             raise IcarusUserError(f"controller time step must be > 0 s, got {dt}")
         self.params = params
@@ -37,7 +40,7 @@ class DroneDynamics:
         self.batch = b
         self.pid = b.rate_controller == "pid"
         self.airmode = b.airmode
-        self._accel_to_torque = b.inertia  # tau = J alpha (+ gyroscopic term)
+        self._accel_to_torque = b.inertia  # tau = J alpha (+ gyroscopic term); the batch's array
         self._inertia_cross = inertia_cross_terms(b.inertia)
         # the mixer: one (4, 4) matrix for all drones when they share an airframe (a matrix
         # product), else one per drone
@@ -54,21 +57,45 @@ class DroneDynamics:
         self._alpha_down = lag_factor(b.motor_tau_down, dt)
         self.lagged = bool((self._alpha_up < 1).any() or (self._alpha_down < 1).any())
         self.dragged = bool(b.drag_linear.any() or b.drag_quadratic.any())
-        hover = np.clip(b.mass * GRAVITY / 4.0, b.idle_motor_thrust, b.max_motor_thrust)
-        self._hover_motor = np.broadcast_to(hover, (num_envs, 4)).copy()
+        self._hover_motor = np.empty((num_envs, 4))
+        self._set_hover(np.arange(num_envs))
         self.motor_thrust = self._hover_motor.copy()
         idle_command = np.zeros((num_envs, 4))
         idle_command[:, 0] = GRAVITY
         self.queue = CommandQueue(delay_steps(b.thrust_latency, dt),
-                                  delay_steps(b.rate_latency, dt), idle_command)
+                                  delay_steps(b.rate_latency, dt), idle_command,
+                                  max_delay=int(delay_steps(np.array([max_latency]), dt)[0]))
         self.rate_loop = PidRateLoop(num_envs, dt, b.rate_d_cutoff_hz) if self.pid else None
         self._specific_force_sum = np.zeros((num_envs, 3))
         self._substeps = 0
 
     # --- per-drone state -----------------------------------------------------------------
 
-    def reset(self, env_ids: np.ndarray, omega_body: np.ndarray | None = None) -> None:
-        """Drones ``env_ids`` restart: motors at hover thrust, queue and integrators cleared."""
+    def _set_hover(self, env_ids: np.ndarray) -> None:
+        b = self.batch
+        self._hover_motor[env_ids] = np.clip(b.mass[env_ids] * GRAVITY / 4.0,
+                                             b.idle_motor_thrust[env_ids],
+                                             b.max_motor_thrust[env_ids])
+
+    def refresh(self, env_ids: np.ndarray) -> None:
+        """Re-derive the figures of drones ``env_ids`` from the batch (new draws)."""
+        b, dt = self.batch, self.dt
+        self._mass[env_ids] = b.mass[env_ids, 0]
+        self._inertia_cross[env_ids] = inertia_cross_terms(b.inertia[env_ids])
+        self._alpha_up[env_ids] = lag_factor(b.motor_tau_up[env_ids], dt)
+        self._alpha_down[env_ids] = lag_factor(b.motor_tau_down[env_ids], dt)
+        self.lagged = bool((self._alpha_up < 1).any() or (self._alpha_down < 1).any())
+        self.dragged = bool(b.drag_linear.any() or b.drag_quadratic.any())
+        self._set_hover(env_ids)
+        self.queue.set_delays(env_ids, delay_steps(b.thrust_latency[env_ids], dt),
+                              delay_steps(b.rate_latency[env_ids], dt))
+
+    def reset(self, env_ids: np.ndarray, omega_body: np.ndarray | None = None,
+              refresh: bool = False) -> None:
+        """Drones ``env_ids`` restart: motors at hover thrust, queue and integrators cleared
+        (with ``refresh``, their figures re-read from the batch first)."""
+        if refresh:
+            self.refresh(env_ids)
         self.motor_thrust[env_ids] = self._hover_motor[env_ids]
         self.queue.reset(env_ids)
         if self.rate_loop is not None:

@@ -23,7 +23,9 @@ class RaceMetricsCallback(BaseCallback):
     Per rollout (over the episodes that finished in it): ``race/success_rate``,
     ``race/crash_rate``, ``race/gates_passed_mean``, ``race/avg_speed_at_gates``
     and ``reward/<component>`` (the mean per-episode sum of each component; they
-    add up to the mean episode return).
+    add up to the mean episode return); with domain randomization
+    ``randomize/<field>/mean``, ``/min`` and ``/max`` over the episodes' draws (per-axis
+    fields: over all axes).
     """
 
     def __init__(self) -> None:
@@ -38,6 +40,7 @@ class RaceMetricsCallback(BaseCallback):
         self.gates = 0
         self.speeds: list[float] = []
         self.components = dict.fromkeys(COMPONENTS, 0.0)
+        self.draws: dict[str, list[float]] = {}
 
     def _on_step(self) -> bool:
         dones = self.locals.get("dones")
@@ -56,6 +59,8 @@ class RaceMetricsCallback(BaseCallback):
                 self.speeds.append(float(info["speed"]))
             for name, value in info["reward_components"].items():
                 self.components[name] += value
+            for name, value in info.get("randomization", {}).items():
+                self.draws.setdefault(name, []).extend(value)
         return True
 
     def _on_rollout_end(self) -> None:
@@ -72,6 +77,10 @@ class RaceMetricsCallback(BaseCallback):
         stats["race/avg_speed_at_gates"] = float(np.mean(self.speeds)) if self.speeds else np.nan
         for name, total in self.components.items():
             stats[f"reward/{name}"] = total / n
+        for name, values in self.draws.items():
+            stats[f"randomize/{name}/mean"] = float(np.mean(values))
+            stats[f"randomize/{name}/min"] = float(np.min(values))
+            stats[f"randomize/{name}/max"] = float(np.max(values))
         for key, value in stats.items():
             self.logger.record(key, value)
         self.last = stats
