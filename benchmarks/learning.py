@@ -98,6 +98,7 @@ def main() -> None:
                              backend=args.backend, eval_episodes=0)
     command = (f"python benchmarks/learning.py {args.name} --seed {args.seed} --steps {steps}"
                f" --backend {args.backend}")
+    origin = provenance(command)  # the code as it is when the run starts
     t0 = time.time()
     if args.eval_only:  # a finished run: resume finds final/ and trains 0 more steps
         config = load_resume_config(out, None, eval_episodes=0)
@@ -118,7 +119,7 @@ def main() -> None:
                f"{args.name}: {config.train.track}, seed {args.seed}, {args.backend}")
     result = {
         "benchmark": args.name,
-        **provenance(command),
+        **origin,
         "config": config_file,
         "seed": args.seed,
         "steps": int(run.model.num_timesteps),

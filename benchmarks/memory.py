@@ -67,6 +67,7 @@ def main() -> None:
     from icarus.training import train
 
     config = load_run_config(None, track=args.track, steps=args.steps)
+    origin = provenance("python benchmarks/memory.py " + " ".join(sys.argv[1:]))  # at the start
     rss_before_train = rss_mib()  # after the imports, before the env and the model
     sampler = RSSSampler()
     with tempfile.TemporaryDirectory(prefix="icarus-memory-") as tmp:
@@ -79,7 +80,7 @@ def main() -> None:
     slope = float(np.polyfit(steps[after] / 1e6, rss[after], 1)[0]) if after.sum() > 2 else None
     warm_idx = int(np.argmax(after)) if after.any() else len(rss) - 1
     result = {
-        **provenance("python benchmarks/memory.py " + " ".join(sys.argv[1:])),
+        **origin,
         "track": args.track,
         "steps": int(steps[-1]),
         "num_envs": config.train.num_envs,
