@@ -495,6 +495,92 @@ def check_backend(
 
 
 @app.command()
+def sysid(
+    out: Annotated[Path, typer.Option(help="The fitted drone file to write (.toml).")],
+    backend: Annotated[
+        str | None, typer.Option(help="Backend to measure (see `icarus backends`).")
+    ] = None,
+    drone: Annotated[
+        str, typer.Option(help=DRONE_HELP + " The drone the backend is built with: for an "
+                               "engine backend the truth, for a simulator only a label.")
+    ] = "racer",
+    guess: Annotated[
+        str | None, typer.Option(help="Where the fit starts (a drone; default: --drone). "
+                                      "Mass, inertia and arm are kept from it.")
+    ] = None,
+    log: Annotated[
+        Path | None, typer.Option(help="Fit from a recorded flight log (CSV, docs/sysid.md) "
+                                       "instead of flying a backend.")
+    ] = None,
+    record: Annotated[
+        Path | None, typer.Option(help="Also write the flown excitation as a flight log.")
+    ] = None,
+    physics_hz: Annotated[int, typer.Option(min=50, help="Physics rate of the model, Hz.")] = 500,
+    control_hz: Annotated[int, typer.Option(min=1, help="Control rate, Hz.")] = 50,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Plot measured vs fitted (PNG).")] = None,
+    duration: Annotated[
+        float, typer.Option(min=0.2, max=5.0, help="Excitation length, x the default ~70 s.")
+    ] = 1.0,
+) -> None:
+    """Measure a backend's drone through the env API (or a flight log) and fit a drone file."""
+    from .drone import resolve_drone
+    from .evaluation import write_report
+    from .registry import get_backend
+    from .sysid import Recording, fit, record_backend
+
+    if (backend is None) == (log is None):
+        raise IcarusUserError("give --backend NAME to fly an excitation, or --log FILE.csv "
+                              "to fit a recorded flight (one of the two)")
+    if out.suffix != ".toml":
+        raise IcarusUserError(f"--out {out}: a drone file is a .toml file")
+    truth_label = resolve_drone(drone)
+    start = resolve_drone(guess) if guess else truth_label
+    if physics_hz % control_hz:
+        raise IcarusUserError(f"--physics-hz {physics_hz} must be a multiple of --control-hz "
+                              f"{control_hz}")
+    if log is not None:
+        rec = Recording.read_csv(log, physics_hz)
+        source = f"log {log}"
+    else:
+        get_backend(backend)
+        console.print(f"flying the excitation on {backend!r} ...", highlight=False)
+        rec = record_backend(backend, truth_label, start, physics_hz, control_hz, duration)
+        source = f"backend {backend} (drone {truth_label.name})"
+        if record is not None:
+            rec.write_csv(record)
+            console.print(f"flight log written to {record}")
+    console.print(f"fitting {rec.valid.sum()} control steps from {source} ...", highlight=False)
+    result = fit(rec, start, progress=lambda line: console.print("  " + line, highlight=False))
+    table = Table("field", "fitted", "+- 1 std", "guess")
+    guess_values = {**{f"{k}": v for k, v in start.to_dict().items()}}
+    for name, value in result.values.items():
+        base = name.rsplit("_", 1)
+        if len(base) == 2 and base[1] in "xyz" and base[0] in guess_values:
+            start_value = guess_values[base[0]]["xyz".index(base[1])]
+        elif name == "motor_time_constant_down":
+            start_value = start.motor_time_constant_falling
+        elif name == "thrust_latency":
+            start_value = start.thrust_delay
+        else:
+            start_value = guess_values.get(name)
+        table.add_row(name, f"{value:.5g}", f"{result.std[name]:.2g}", f"{start_value:.5g}")
+    console.print(table)
+    console.print("residual rms: " + ", ".join(f"{k} {v:.3g}" for k, v in
+                                                result.residual_rms.items()), highlight=False)
+    out.write_text(result.drone.to_toml())
+    console.print(f"fitted drone written to {out} (fly it with --drone {out})")
+    if json_out is not None:
+        write_report({"source": source, "steps": int(rec.valid.sum()), **result.report()},
+                     json_out)
+    if plot is not None:
+        from .plotting import plot_sysid
+
+        plot_sysid(rec, result, start, plot)
+        console.print(f"fit plot written to {plot}")
+
+
+@app.command()
 def bench(
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
     plot: Annotated[Path | None, typer.Option(help="Write the scaling plot (PNG).")] = None,

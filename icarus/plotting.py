@@ -607,3 +607,37 @@ def plot_learning_curves(run_dir: Path, path: Path, smoothing: float = 0.6,
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def plot_sysid(rec, result, guess, path: Path) -> None:
+    """Measured against fitted: the accelerometer and the gyro over the flight."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .sysid import _parameters, _vector, predict
+
+    names = _parameters(guess)
+    theta = _vector(result.drone, names)[None]
+    spec, gyro = predict(rec, guess, names, theta, np.array([result.rate_delay_steps]),
+                         np.array([result.thrust_delay_steps]))
+    t = np.arange(rec.steps) / rec.control_hz
+    fig, axes = plt.subplots(6, 1, figsize=(11, 11), sharex=True)
+    for i, axis in enumerate("xyz"):
+        for row, (measured, fitted, unit, what) in enumerate((
+                (rec.specific_force[1:, i], spec[:, 0, i], "m/s^2", "specific force"),
+                (rec.gyro[1:, i], gyro[:, 0, i], "rad/s", "gyro"))):
+            ax = axes[2 * i + row]
+            ax.plot(t, measured, lw=0.8, label="measured")
+            ax.plot(t, fitted, lw=0.8, ls="--", label="fitted model")
+            ax.set_ylabel(f"{what} {axis} ({unit})", fontsize=8)
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"icarus sysid: {result.drone.name}, residual rms "
+                 + ", ".join(f"{k} {v:.2g}" for k, v in result.residual_rms.items()),
+                 fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

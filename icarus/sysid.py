@@ -1,0 +1,563 @@
+"""System identification: measure a backend's drone through the public env API, fit a drone file.
+
+``identify(backend, guess)`` flies an excitation on the backend (``excite``:
+thrust steps and sweeps, full throttle and zero throttle, rate steps and
+chirps on each axis alone and together, level runs at several speeds along
+and across the body) through ``reset``/``step`` and the observation only,
+records the actions and observations (a ``Recording``; ``--log`` reads the
+same from a CSV), and fits the drone model's fields to it (``fit``).
+
+The fit is teacher-forced: the drone model of ``icarus.dynamics`` is driven by
+the recorded actions from each episode start (so its hidden state, the
+latency queue, the motors and the rate loop's integrator, evolves as the
+backend's did) while the rigid body is re-anchored to the recorded attitude,
+velocity and body rates at every control step. Two channels are predicted
+per control period and compared with the recording:
+
+- the accelerometer: the mean specific force (thrust and drag over mass, body
+  frame), which carries thrust/weight, idle thrust, motor lags, thrust latency
+  and drag;
+- the gyro at the end of the period, integrated from its start under the
+  model's torque, which carries the rate loop and the command latency.
+
+Continuous fields are fitted by Levenberg-Marquardt on the weighted residuals
+(finite-difference Jacobians, all perturbed models flown at once as rows of
+one ``DroneBatch``); the latencies are whole physics steps, searched on a
+grid around the current fit. Uncertainties are one standard deviation from
+the Gauss-Newton covariance ``s^2 (J^T J)^-1``. Mass and inertia are not
+identifiable from mass-normalized data and are kept from the guess (they
+only matter once the motors saturate); so are the arm, the yaw coefficient,
+the body-rate range (the action scaling) and the derivative filter.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .control import action_to_command, command_to_action
+from .drone import DroneParams
+from .dynamics import DroneBatch, DroneDynamics
+from .dynamics.latency import delay_steps
+from .dynamics.rate import gyroscopic_torque
+from .errors import IcarusUserError
+from .observation import OBS_LAYOUT
+from .state import GRAVITY, euler_to_quat, quat_to_rotmat
+from .track import Gate, Track
+
+#: A large, empty arena: the excitation flies tens of metres at up to ~15 m/s.
+SYSID_TRACK = Track(
+    name="sysid",
+    description="system identification arena: one distant gate, wide bounds",
+    gates=[Gate(position=(900.0, 0.0, 100.0))],
+    start_position=(0.0, 0.0, 60.0),
+    arena_min=(-1000.0, -1000.0, 0.5),
+    arena_max=(1000.0, 1000.0, 400.0),
+)
+
+#: Columns of a flight log (CSV, one row per control step, SI units, frames as in
+#: docs/conventions.md). ``start`` is 1 on the first row of each episode (the drone model's
+#: hidden state restarts there); ``a0..a3`` is the action sent AFTER that row's
+#: observation; the observation columns are what the env observed at that time.
+LOG_COLUMNS = ("t", "start", "a0", "a1", "a2", "a3", "vx", "vy", "vz", "roll", "pitch",
+               "yaw", "gx", "gy", "gz", "fx", "fy", "fz")
+
+
+@dataclass
+class Recording:
+    """T control steps: actions (T, 4) and the observations around them (T + 1 rows)."""
+
+    control_hz: int
+    physics_hz: int
+    actions: np.ndarray  # (T, 4) in [-1, 1]
+    velocity: np.ndarray  # (T+1, 3) world, m/s
+    rpy: np.ndarray  # (T+1, 3) rad
+    gyro: np.ndarray  # (T+1, 3) body, rad/s
+    specific_force: np.ndarray  # (T+1, 3) body, m/s^2 (row k+1: the mean over period k)
+    start: np.ndarray  # (T+1,) bool: row k is the first of an episode
+    valid: np.ndarray = field(default=None)  # (T,) period k is inside one episode
+
+    def __post_init__(self) -> None:
+        if self.valid is None:
+            self.valid = ~self.start[1:]
+
+    @property
+    def steps(self) -> int:
+        return self.actions.shape[0]
+
+    def write_csv(self, path: Path) -> None:
+        """The recording as a flight log (``LOG_COLUMNS``; the last row has no action)."""
+        with path.open("w", newline="") as f:
+            out = csv.writer(f)
+            out.writerow(LOG_COLUMNS)
+            for k in range(self.steps + 1):
+                action = self.actions[k] if k < self.steps else [math.nan] * 4
+                out.writerow([f"{k / self.control_hz:.6f}", int(self.start[k]), *action,
+                              *self.velocity[k], *self.rpy[k], *self.gyro[k],
+                              *self.specific_force[k]])
+
+    @classmethod
+    def read_csv(cls, path: Path, physics_hz: int) -> Recording:
+        """A flight log; its control rate comes from the time column."""
+        if not path.is_file():
+            raise IcarusUserError(f"flight log {path} does not exist")
+        with path.open(newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows or tuple(c.strip() for c in rows[0]) != LOG_COLUMNS:
+            raise IcarusUserError(
+                f"{path}: the header must be {','.join(LOG_COLUMNS)} (docs/sysid.md), "
+                f"got {','.join(rows[0]) if rows else 'an empty file'}")
+        try:
+            data = np.array([[float(x) for x in row] for row in rows[1:]], dtype=np.float64)
+        except ValueError as exc:
+            raise IcarusUserError(f"{path}: not a number: {exc}") from None
+        if data.shape[0] < 50:
+            raise IcarusUserError(f"{path}: {data.shape[0]} rows; a fit needs at least 50")
+        dt = np.diff(data[:, 0])
+        if not (dt > 0).all() or np.ptp(dt) > 1e-3 * dt.mean():
+            raise IcarusUserError(f"{path}: the time column must grow by one control period "
+                                  "per row (a steady rate)")
+        control_hz = int(round(1.0 / dt.mean()))
+        if physics_hz % control_hz:
+            raise IcarusUserError(f"{path}: control rate {control_hz} Hz does not divide "
+                                  f"physics_hz {physics_hz}; pass --physics-hz")
+        col = {name: i for i, name in enumerate(LOG_COLUMNS)}
+        actions = data[:-1, col["a0"]:col["a3"] + 1]
+        if not np.isfinite(actions).all():
+            raise IcarusUserError(f"{path}: every row but the last needs an action")
+        return cls(control_hz, physics_hz, np.clip(actions, -1, 1),
+                   data[:, col["vx"]:col["vz"] + 1], data[:, col["roll"]:col["yaw"] + 1],
+                   data[:, col["gx"]:col["gz"] + 1], data[:, col["fx"]:col["fz"] + 1],
+                   data[:, col["start"]] > 0.5)
+
+
+# --- the excitation ----------------------------------------------------------------------
+
+
+def _schedule(control_hz: int) -> list[tuple[str, float, dict[str, Any]]]:
+    """(kind, seconds, parameters) of the excitation's phases."""
+    phases: list[tuple[str, float, dict[str, Any]]] = [("hold", 1.0, {})]
+    for level in (0.35, -0.35, 0.7, -0.7, 1.0, -1.0, 0.2, -0.2):  # thrust steps (action)
+        phases += [("thrust", 0.3 if abs(level) < 1 else 0.2, {"delta": level}), ("hold", 0.8, {})]
+    phases += [("thrust_sweep", 3.0, {"amplitude": 0.45, "f0": 0.5, "f1": 6.0}), ("hold", 0.8, {})]
+    for axis in (0, 1, 2):  # rate steps out and back, then chirps
+        for size in (0.3, -0.5):
+            phases += [("rate_step", 0.16, {"axis": axis, "size": size}),
+                       ("rate_step", 0.16, {"axis": axis, "size": -size}), ("hold", 0.7, {})]
+        phases += [("rate_chirp", 2.5, {"axes": (axis,), "amplitude": 0.25, "f0": 0.5,
+                                        "f1": 8.0}), ("hold", 0.8, {})]
+    phases += [("rate_chirp", 3.0, {"axes": (0, 1, 2), "amplitude": 0.2, "f0": 0.5, "f1": 6.0,
+                                    "thrust": 0.3}), ("hold", 1.0, {})]
+    for tilt in (0.3, 0.55, 0.8):  # level runs: speed along body x, then along body y
+        for axis in (1, 0):
+            phases += [("tilt", 2.2, {"axis": axis, "angle": tilt}),
+                       ("tilt", 2.2, {"axis": axis, "angle": -tilt}), ("hold", 1.2, {})]
+    phases += [("climb", 2.0, {"vz": 6.0}), ("climb", 2.0, {"vz": -6.0}), ("hold", 1.0, {})]
+    return phases
+
+
+def excite(env, guess: DroneParams, seconds_scale: float = 1.0) -> Recording:
+    """Fly the excitation on ``env`` (one drone) and record it.
+
+    A small attitude and altitude hold, computed from the observation with the
+    guess's action mapping (only to keep the drone in the air: the fit uses the
+    recorded actions), runs between and under the excitations.
+    """
+    if env.num_envs != 1:
+        raise IcarusUserError("excite flies one drone; make the env with num_envs=1")
+    hz = env.config.control_hz
+    obs, _ = env.reset(seed=0)
+    z_hold = float(obs[0, 2])
+    rows = {"velocity": [], "rpy": [], "gyro": [], "specific_force": [], "start": []}
+
+    def record(o: np.ndarray, start: bool) -> None:
+        rows["velocity"].append(o[OBS_LAYOUT["velocity"]])
+        rows["rpy"].append(o[OBS_LAYOUT["rpy"]])
+        rows["gyro"].append(o[OBS_LAYOUT["imu_gyro"]])
+        rows["specific_force"].append(o[OBS_LAYOUT["imu_specific_force"]])
+        rows["start"].append(start)
+
+    record(obs[0].astype(np.float64), True)
+    actions = []
+    max_rate = np.asarray(guess.max_body_rate)
+    for kind, seconds, p in _schedule(hz):
+        n = max(1, int(round(seconds * seconds_scale * hz)))
+        for i in range(n):
+            o = obs[0].astype(np.float64)
+            t = i / hz
+            z, vz = o[2], o[5]
+            roll, pitch, yaw = o[OBS_LAYOUT["rpy"]]
+            target_att = np.zeros(3)
+            vz_target = 0.0
+            if kind == "tilt":
+                target_att[p["axis"]] = p["angle"] * (1 if p["axis"] == 1 else -1)
+            if kind == "climb":
+                vz_target = p["vz"]
+                z_hold = z
+            rates = 6.0 * (target_att - np.array([roll, pitch, 0.0]))
+            rates[2] = -2.0 * math.remainder(yaw, math.tau)
+            tilt = max(math.cos(roll) * math.cos(pitch), 0.5)
+            thrust = (GRAVITY + 3.0 * (vz_target - vz) + 1.5 * (z_hold - z)
+                      * (kind != "climb")) / tilt
+            command = np.array([[np.clip(thrust, 0.0, guess.max_collective_accel), *rates]])
+            action = command_to_action(command, guess)[0]
+            if kind == "thrust":
+                action[0] = np.clip(guess.hover_action + p["delta"] * 2.0, -1, 1) \
+                    if abs(p["delta"]) < 1 else p["delta"]
+            elif kind == "thrust_sweep":
+                f = p["f0"] + (p["f1"] - p["f0"]) * t / seconds
+                action[0] = guess.hover_action + p["amplitude"] * math.sin(2 * math.pi * f * t)
+            elif kind == "rate_step":
+                action[1:] = 0.0
+                action[1 + p["axis"]] = p["size"]
+            elif kind == "rate_chirp":
+                f = p["f0"] + (p["f1"] - p["f0"]) * t / seconds
+                for axis in p["axes"]:
+                    action[1 + axis] += p["amplitude"] * math.sin(2 * math.pi * f * t
+                                                                  + axis * 1.3)
+                if "thrust" in p:
+                    action[0] += p["thrust"] * math.sin(2 * math.pi * 0.7 * f * t)
+            action = np.clip(action, -1.0, 1.0)
+            actions.append(action)
+            obs, _, term, trunc, info = env.step(action[None].astype(np.float32))
+            done = bool(term[0] or trunc[0])
+            record(obs[0].astype(np.float64), done)
+            if done:
+                z_hold = float(obs[0, 2])
+    del max_rate
+    arrays = {k: np.array(v) for k, v in rows.items()}
+    return Recording(hz, env.config.physics_hz, np.array(actions), arrays["velocity"],
+                     arrays["rpy"], arrays["gyro"], arrays["specific_force"],
+                     arrays["start"].astype(bool))
+
+
+# --- the model and the fit ---------------------------------------------------------------
+
+#: Continuous parameters: (name, DroneParams field, axis or None).
+def _parameters(guess: DroneParams) -> list[tuple[str, str, int | None]]:
+    names: list[tuple[str, str, int | None]] = [
+        ("thrust_to_weight", "thrust_to_weight", None),
+        ("idle_thrust_fraction", "idle_thrust_fraction", None),
+        ("motor_time_constant", "motor_time_constant", None),
+        ("motor_time_constant_down", "motor_time_constant_down", None),
+    ]
+    for axis, label in enumerate("xyz"):
+        names.append((f"drag_linear_{label}", "drag_linear", axis))
+    for axis, label in enumerate("xyz"):
+        names.append((f"drag_quadratic_{label}", "drag_quadratic", axis))
+    for axis, label in enumerate("xyz"):
+        names.append((f"rate_gain_{label}", "rate_gain", axis))
+    if guess.rate_controller == "pid":
+        for axis, label in enumerate("xyz"):
+            names.append((f"rate_integral_gain_{label}", "rate_integral_gain", axis))
+        for axis, label in enumerate("xyz"):
+            names.append((f"rate_derivative_gain_{label}", "rate_derivative_gain", axis))
+    return names
+
+
+def _vector(drone: DroneParams, names) -> np.ndarray:
+    out = []
+    for _, fieldname, axis in names:
+        value = getattr(drone, fieldname)
+        if fieldname == "motor_time_constant_down":
+            value = drone.motor_time_constant_falling
+        out.append(value if axis is None else value[axis])
+    return np.array(out, dtype=np.float64)
+
+
+def _batch(guess: DroneParams, names, thetas: np.ndarray, rate_delay: np.ndarray,
+           thrust_delay: np.ndarray, dt: float) -> DroneBatch:
+    """One DroneBatch row per parameter vector (rows of ``thetas``)."""
+    rows = thetas.shape[0]
+    batch = DroneBatch.from_params(guess, rows)
+    targets = {"thrust_to_weight": "thrust_to_weight",
+               "idle_thrust_fraction": "idle_thrust_fraction",
+               "motor_time_constant": "motor_tau_up", "motor_time_constant_down": "motor_tau_down",
+               "drag_linear": "drag_linear", "drag_quadratic": "drag_quadratic",
+               "rate_gain": "rate_p", "rate_integral_gain": "rate_i",
+               "rate_derivative_gain": "rate_d"}
+    values: dict[str, np.ndarray] = {}
+    for j, (_, fieldname, axis) in enumerate(names):
+        target = targets[fieldname]
+        array = values.setdefault(target, getattr(batch, target).copy())
+        array[:, 0 if axis is None else axis] = thetas[:, j]
+    values["rate_latency"] = (rate_delay * dt)[:, None]
+    values["thrust_latency"] = (thrust_delay * dt)[:, None]
+    batch.apply(np.arange(rows), values)
+    return batch
+
+
+def predict(rec: Recording, guess: DroneParams, names, thetas: np.ndarray,
+            rate_delay: np.ndarray, thrust_delay: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Teacher-forced predictions for each parameter row: (T, P, 3) specific force and (T,
+    P, 3) gyro at the end of each period."""
+    dt = 1.0 / rec.physics_hz
+    substeps = rec.physics_hz // rec.control_hz
+    rows = thetas.shape[0]
+    batch = _batch(guess, names, thetas, rate_delay, thrust_delay, dt)
+    max_delay = float(max(rate_delay.max(), thrust_delay.max())) * dt
+    dynamics = DroneDynamics(guess, rows, dt, batch, max_latency=max_delay)
+    everyone = np.arange(rows)
+    rotmat = quat_to_rotmat(euler_to_quat(rec.rpy))
+    inertia = batch.inertia
+    specific = np.zeros((rec.steps, rows, 3))
+    gyro = np.zeros((rec.steps, rows, 3))
+    for k in range(rec.steps):
+        if rec.start[k]:
+            dynamics.reset(everyone, np.tile(rec.gyro[k], (rows, 1)), refresh=True)
+        command = action_to_command(np.tile(rec.actions[k], (rows, 1)), batch)
+        omega = np.tile(rec.gyro[k], (rows, 1))
+        dynamics.begin_period()
+        for j in range(substeps):
+            w = j / substeps
+            r = np.broadcast_to((1 - w) * rotmat[k] + w * rotmat[k + 1], (rows, 3, 3))
+            v = np.broadcast_to((1 - w) * rec.velocity[k] + w * rec.velocity[k + 1], (rows, 3))
+            _, torque_world = dynamics.step(command, r, v, omega)
+            torque = np.einsum("nji,nj->ni", r, torque_world)
+            omega = omega + dt * (torque - gyroscopic_torque(omega, inertia)) / inertia
+        specific[k] = dynamics.mean_specific_force()
+        gyro[k] = omega
+    return specific, gyro
+
+
+@dataclass
+class FitResult:
+    drone: DroneParams
+    values: dict[str, float]
+    std: dict[str, float]
+    residual_rms: dict[str, float]  # per channel and axis
+    iterations: int
+    fit_time: float
+    rate_delay_steps: int
+    thrust_delay_steps: int
+
+    def report(self) -> dict[str, Any]:
+        return {"drone": self.drone.to_dict(), "fitted": self.values, "std": self.std,
+                "residual_rms": self.residual_rms, "iterations": self.iterations,
+                "fit_time_s": round(self.fit_time, 2),
+                "command_latency_steps": self.rate_delay_steps,
+                "thrust_latency_steps": self.thrust_delay_steps}
+
+
+def _residuals(rec: Recording, spec: np.ndarray, gyro: np.ndarray,
+               scale: tuple[float, float], channels: str = "fg") -> np.ndarray:
+    """(P, m) weighted residuals of each parameter row (``channels``: f = specific force,
+    z = its z axis only, g = gyro)."""
+    valid = rec.valid
+    parts = []
+    if "f" in channels or "z" in channels:
+        axes = slice(None) if "f" in channels else slice(2, 3)
+        rf = (spec[valid][:, :, axes] - rec.specific_force[1:][valid][:, None, axes]) / scale[0]
+        parts.append(rf.transpose(1, 0, 2).reshape(spec.shape[1], -1))
+    if "g" in channels:
+        rg = (gyro[valid] - rec.gyro[1:][valid][:, None, :]) / scale[1]
+        parts.append(rg.transpose(1, 0, 2).reshape(gyro.shape[1], -1))
+    return np.concatenate(parts, axis=1)
+
+
+class _Problem:
+    """The fit's residuals for batches of (parameters, latencies)."""
+
+    def __init__(self, rec: Recording, guess: DroneParams, names, scale=(0.05, 0.01)):
+        self.rec, self.guess, self.names, self.scale = rec, guess, names, scale
+        self.dt = 1.0 / rec.physics_hz
+        self.lower = np.zeros(len(names))
+        self.lower[[i for i, n in enumerate(names) if n[0] == "thrust_to_weight"]] = 1.01
+        # finite-difference steps: a time constant needs about a physics step to show
+        self.is_tau = np.array([n[1].startswith("motor_time_constant") for n in names])
+
+    def residuals(self, thetas, rate_delay, thrust_delay, channels="fg") -> np.ndarray:
+        spec, gyro = predict(self.rec, self.guess, self.names, np.asarray(thetas),
+                             np.asarray(rate_delay), np.asarray(thrust_delay))
+        return _residuals(self.rec, spec, gyro, self.scale, channels)
+
+    def steps(self, theta: np.ndarray) -> np.ndarray:
+        small = np.where(self.is_tau, self.dt, 1e-4)
+        return np.maximum(small, 1e-3 * np.abs(theta))
+
+    def gauss_newton(self, thetas: np.ndarray, free: list[int], rate_delay: np.ndarray,
+                     thrust_delay: np.ndarray, channels: str, iterations: int,
+                     damping: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
+        """Damped Gauss-Newton on the ``free`` parameters of each candidate row at once
+        (each row keeps its own latencies); returns the rows and their costs."""
+        thetas = np.array(thetas, dtype=np.float64)
+        c, k = thetas.shape[0], len(free)
+        for _ in range(iterations):
+            rows = np.repeat(thetas, k + 1, axis=0)
+            for i in range(c):
+                st = self.steps(thetas[i])[free]
+                rows[i * (k + 1) + 1:(i + 1) * (k + 1), free] += np.diag(st)
+            r = self.residuals(rows, np.repeat(rate_delay, k + 1),
+                               np.repeat(thrust_delay, k + 1), channels)
+            for i in range(c):
+                base = r[i * (k + 1)]
+                st = self.steps(thetas[i])[free]
+                jac = ((r[i * (k + 1) + 1:(i + 1) * (k + 1)] - base) / st[:, None]).T
+                jtj = jac.T @ jac
+                step = np.linalg.solve(jtj + damping * np.diag(np.maximum(np.diag(jtj), 1e-12)),
+                                       jac.T @ base)
+                thetas[i, free] = np.maximum(thetas[i, free] - step, self.lower[free])
+        final = self.residuals(thetas, rate_delay, thrust_delay, channels)
+        return thetas, (final ** 2).sum(axis=1)
+
+
+def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
+        max_latency: float = 0.04, progress=None) -> FitResult:
+    """Fit the drone model's fields to ``rec``, starting from ``guess``.
+
+    1. latencies by profile: for every candidate command latency (whole physics
+       steps up to ``max_latency``) the rate gains are fitted to the gyro, and for
+       every candidate thrust latency the thrust range, idle thrust and motor time
+       constants to the vertical specific force; the best candidates are kept;
+    2. every continuous field together, Levenberg-Marquardt on both channels;
+    3. the latencies once more, one step either side.
+    """
+    t0 = time.perf_counter()
+    if rec.valid.sum() < 50:
+        raise IcarusUserError("the recording has fewer than 50 usable control steps")
+    names = _parameters(guess)
+    problem = _Problem(rec, guess, names)
+    theta = _vector(guess, names)
+    dt = problem.dt
+    candidates = np.arange(0, int(round(max_latency / dt)) + 1)
+    rate_free = [i for i, n in enumerate(names) if n[1].startswith("rate_")]
+    thrust_free = [i for i, n in enumerate(names) if n[1] in (
+        "thrust_to_weight", "idle_thrust_fraction", "motor_time_constant",
+        "motor_time_constant_down")]
+    rate_d = int(delay_steps(np.array([guess.command_latency]), dt)[0])
+    thrust_d = int(delay_steps(np.array([guess.thrust_delay]), dt)[0])
+
+    def profile(theta, rate_d, thrust_d, refine):
+        # the thrust path first: the motors' lag also shapes the rate response
+        rows, costs = problem.gauss_newton(np.tile(theta, (candidates.size, 1)), thrust_free,
+                                           np.full(candidates.size, rate_d), candidates, "z",
+                                           refine)
+        best = int(np.argmin(costs))
+        thrust_d, theta = int(candidates[best]), rows[best].copy()
+        rows, costs = problem.gauss_newton(np.tile(theta, (candidates.size, 1)), rate_free,
+                                           candidates, np.full(candidates.size, thrust_d), "g",
+                                           refine)
+        best = int(np.argmin(costs))
+        return rows[best].copy(), int(candidates[best]), thrust_d
+
+    def levenberg_marquardt(theta, rate_d, thrust_d, iterations, tag):
+        lam, used = 1e-2, 0
+        for used in range(1, iterations + 1):
+            steps = problem.steps(theta)
+            trial = np.tile(theta, (theta.size + 1, 1))
+            trial[1:] += np.diag(steps)
+            r = problem.residuals(trial, np.full(theta.size + 1, rate_d),
+                                  np.full(theta.size + 1, thrust_d))
+            base = r[0]
+            cost = float((base ** 2).sum())
+            jac = ((r[1:] - base) / steps[:, None]).T
+            jtj, jtr = jac.T @ jac, jac.T @ base
+            new_cost = cost
+            for _ in range(8):
+                damped = jtj + lam * np.diag(np.maximum(np.diag(jtj), 1e-12))
+                candidate = np.maximum(theta - np.linalg.solve(damped, jtr), problem.lower)
+                new_cost = float((problem.residuals(candidate[None], [rate_d], [thrust_d])
+                                  ** 2).sum())
+                if new_cost < cost:
+                    theta, lam = candidate, max(lam / 3, 1e-7)
+                    break
+                lam *= 4
+            if progress:
+                progress(f"{tag} iteration {used}: cost {cost:.4g} -> {min(new_cost, cost):.4g}")
+            if cost - new_cost < 1e-7 * cost:
+                break
+        return theta, used
+
+    used = 0
+    for round_ in (1, 2):
+        theta, rate_d, thrust_d = profile(theta, rate_d, thrust_d, 3 if round_ == 1 else 1)
+        if progress:
+            progress(f"latency profile {round_}: command {rate_d}, thrust {thrust_d} "
+                     "physics steps")
+        theta, n = levenberg_marquardt(theta, rate_d, thrust_d,
+                                       iterations if round_ == 1 else iterations // 2,
+                                       f"fit {round_}")
+        used += n
+    # the latencies once more, one step either side, with the continuous fit
+    around = [(a, b) for a in (rate_d - 1, rate_d, rate_d + 1) for b in
+              (thrust_d - 1, thrust_d, thrust_d + 1) if a >= 0 and b >= 0]
+    r = problem.residuals(np.tile(theta, (len(around), 1)), [a for a, _ in around],
+                          [b for _, b in around])
+    rate_d, thrust_d = around[int(np.argmin((r ** 2).sum(axis=1)))]
+    # uncertainty from the Jacobian at the optimum
+    steps = problem.steps(theta)
+    trial = np.tile(theta, (theta.size + 1, 1))
+    trial[1:] += np.diag(steps)
+    r = problem.residuals(trial, np.full(theta.size + 1, rate_d),
+                          np.full(theta.size + 1, thrust_d))
+    jac = ((r[1:] - r[0]) / steps[:, None]).T
+    m, p = jac.shape
+    sigma2 = float((r[0] ** 2).sum()) / max(m - p, 1)
+    try:
+        std = np.sqrt(np.maximum(np.diag(sigma2 * np.linalg.inv(jac.T @ jac)), 0.0))
+    except np.linalg.LinAlgError:
+        std = np.full(p, np.nan)
+    spec, gy = predict(rec, guess, names, theta[None], np.array([rate_d]), np.array([thrust_d]))
+    valid = rec.valid
+    res_f = spec[valid, 0] - rec.specific_force[1:][valid]
+    res_g = gy[valid, 0] - rec.gyro[1:][valid]
+    rms = {f"specific_force_{a}": float(np.sqrt(np.mean(res_f[:, i] ** 2)))
+           for i, a in enumerate("xyz")}
+    rms.update({f"gyro_{a}": float(np.sqrt(np.mean(res_g[:, i] ** 2)))
+                for i, a in enumerate("xyz")})
+    values = {name: float(v) for (name, _, _), v in zip(names, theta, strict=True)}
+    values["command_latency"] = rate_d * dt
+    values["thrust_latency"] = thrust_d * dt
+    stds = {name: float(s) for (name, _, _), s in zip(names, std, strict=True)}
+    stds["command_latency"] = stds["thrust_latency"] = dt / 2  # the grid's resolution
+    return FitResult(_fitted_drone(guess, names, theta, rate_d * dt, thrust_d * dt), values,
+                     stds, rms, used, time.perf_counter() - t0, rate_d, thrust_d)
+
+
+def _fitted_drone(guess: DroneParams, names, theta: np.ndarray, latency: float,
+                  thrust_latency: float) -> DroneParams:
+    fields: dict[str, Any] = guess.to_dict()
+    for (_, fieldname, axis), value in zip(names, theta, strict=True):
+        if axis is None:
+            fields[fieldname] = float(value)
+        else:
+            vec = list(fields[fieldname])
+            vec[axis] = float(value)
+            fields[fieldname] = vec
+    fields["command_latency"] = latency
+    fields["thrust_latency"] = thrust_latency
+    fields["idle_thrust_fraction"] = min(fields["idle_thrust_fraction"],
+                                         0.999 / fields["thrust_to_weight"])
+    fields["name"] = f"{guess.name}-fitted"
+    fields["description"] = "fitted by icarus sysid"
+    fields["source"] = f"icarus sysid, starting from {guess.name!r}"
+    return DroneParams.model_validate(fields)
+
+
+def record_backend(backend: str, drone: DroneParams, guess: DroneParams,
+                   physics_hz: int = 500, control_hz: int = 50,
+                   seconds_scale: float = 1.0) -> Recording:
+    """Fly the excitation on ``backend`` built with ``drone`` (the guess only steers it)."""
+    from . import make_env
+
+    env = make_env(backend, SYSID_TRACK, num_envs=1, seed=0, drone=drone,
+                   physics_hz=physics_hz, control_hz=control_hz, episode_time=3600.0,
+                   start_position_noise=0.0, start_yaw_noise=0.0)
+    try:
+        return excite(env, guess, seconds_scale)
+    finally:
+        env.close()
+
+
+def identify(backend: str, drone: DroneParams, guess: DroneParams, physics_hz: int = 500,
+             control_hz: int = 50, progress=None, seconds_scale: float = 1.0
+             ) -> tuple[Recording, FitResult]:
+    """Fly the excitation on ``backend`` built with ``drone``, fit from ``guess``."""
+    rec = record_backend(backend, drone, guess, physics_hz, control_hz, seconds_scale)
+    return rec, fit(rec, guess, progress=progress)
