@@ -65,7 +65,8 @@ def _machine() -> dict[str, Any]:
 
 def provenance(command: str | None = None) -> dict[str, Any]:
     """The command line (default: this ``icarus`` invocation) and the code (git commit,
-    '+dirty' with uncommitted changes to tracked files) of a measurement."""
+    '+dirty' with uncommitted changes to tracked code: the benchmark outputs under
+    benchmarks/results/ and docs/img/ do not count) of a measurement."""
     import shlex
     import subprocess
     import sys
@@ -75,9 +76,11 @@ def provenance(command: str | None = None) -> dict[str, Any]:
     try:
         root = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                               text=True, timeout=10, cwd=os.path.dirname(__file__))
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        # only code counts: the benchmarks' own outputs are tracked files too
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ".", ":!benchmarks/results", ":!docs/img", ":!docs/results.md"],
                                capture_output=True, text=True, timeout=10,
-                               cwd=os.path.dirname(__file__))
+                               cwd=os.path.join(os.path.dirname(__file__), ".."))
         commit = root.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         commit = "unknown"
