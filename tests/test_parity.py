@@ -111,7 +111,9 @@ class _HeavyPybullet(PybulletRaceEnv):
     def physics_init(self) -> None:
         super().physics_init()
         for body in self._bodies:
-            self._client.changeDynamics(body, -1, mass=1.05 * self.drone.mass)
+            # (PyBullet re-derives the inertia from the shape when only the mass is given)
+            self._client.changeDynamics(body, -1, mass=1.05 * self.drone.mass,
+                                        localInertiaDiagonal=list(self.drone.inertia))
 
 
 #: Engine-side modelling mistakes the parity tolerance must catch (docs/results.md,
