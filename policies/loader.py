@@ -151,6 +151,15 @@ def pilot_differences(meta: dict[str, Any], env: DroneRacingEnv) -> list[str]:
     hz = meta.get("control_hz")
     if hz is not None and int(hz) != env.config.control_hz:
         out.append(f"control rate {hz} Hz vs {env.config.control_hz} Hz")
+    layout = meta.get("obs_layout")
+    if layout is not None:
+        from icarus.observation import OBS_LAYOUT
+
+        here = {name: [s.start, s.stop] for name, s in OBS_LAYOUT.items()}
+        if {k: list(v) for k, v in layout.items()} != here:
+            changed = sorted(set(layout) ^ set(here)
+                             | {k for k in set(layout) & set(here) if list(layout[k]) != here[k]})
+            out.append(f"observation layout differs ({', '.join(changed)})")
     return out
 
 

@@ -153,6 +153,8 @@ def test_a_pilot_flown_on_another_drone_or_rate_is_named(run):
     assert seen and "control rate 50 Hz vs 100 Hz" in seen[0]
     same = make_env("mujoco", "straight-3")
     assert pilot_differences({"drone": "racer", "control_hz": 50}, same) == []
+    moved = {"obs_layout": {"position": [3, 6], "velocity": [0, 3]}}
+    assert "observation layout differs" in pilot_differences(moved, same)[0]
 
 
 def test_eval_of_a_run_flies_the_runs_env_config(run, tmp_path):
