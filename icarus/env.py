@@ -80,6 +80,11 @@ class EnvConfig(BaseModel):
         description="Hover task: success if within this distance of the target at the time limit.",
     )
     reward: RewardConfig = Field(default_factory=RewardConfig)
+    backend_options: dict[str, Any] = Field(
+        default_factory=dict,
+        description="Options for the backend (its own settings: a simulator's address, a "
+        "solver flag); validated by the backend's ``options_model``.",
+    )
     randomize: RandomizeConfig = Field(
         default_factory=RandomizeConfig,
         description="Domain randomization: per-episode, per-drone draws (icarus.dynamics."
@@ -131,6 +136,8 @@ class DroneRacingEnv(VectorEnv):
     }
     #: Registry name, set by each backend.
     backend_name: ClassVar[str] = "abstract"
+    #: The pydantic model of the backend's ``[env] backend_options`` (None: it takes none).
+    options_model: ClassVar[type[BaseModel] | None] = None
 
     def __init__(
         self,
@@ -159,6 +166,7 @@ class DroneRacingEnv(VectorEnv):
         self.shaper = RewardShaper(self.config.reward, self.num_envs)
         self._set_track_arrays()
         n = self.num_envs
+        self.backend_options = self._validate_backend_options()
         self.drone_batch = DroneBatch.from_params(self.drone, self.num_envs)
         self.randomized = bool(self.config.randomize.active)
         if self.randomized:
@@ -366,13 +374,31 @@ class DroneRacingEnv(VectorEnv):
 
     def _seed_streams(self, seed: int | None) -> None:
         """One generator per random source, so turning one on leaves the others unchanged:
-        start poses (``_rng``, seeded as it always was), sensor noise (``_sensor_rng``) and
-        the randomization draws (``_drone_rng``)."""
+        start poses (``_rng``, seeded as it always was), sensor noise (``_sensor_rng``), the
+        randomization draws (``_drone_rng``) and the backend's own (``backend_rng``)."""
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        sensor, drone = np.random.SeedSequence(seed).spawn(2)
+        sensor, drone, backend = np.random.SeedSequence(seed).spawn(3)
         self._sensor_rng = np.random.default_rng(sensor)
         self._drone_rng = np.random.default_rng(drone)
+        #: The backend's own random stream (a simulator with its own noise seeds from it:
+        #: ``backend_seed`` is an int drawn from it), re-seeded with every ``reset(seed=)``.
+        self.backend_rng = np.random.default_rng(backend)
+        self.backend_seed = int(self.backend_rng.integers(2**31 - 1))
+
+    def _validate_backend_options(self) -> BaseModel | None:
+        given = self.config.backend_options
+        if self.options_model is None:
+            if given:
+                raise IcarusUserError(
+                    f"backend {self.backend_name!r} takes no backend_options, got "
+                    f"{sorted(given)}; remove [env] backend_options")
+            return None
+        try:
+            return self.options_model.model_validate(given)
+        except ValidationError as exc:
+            raise IcarusUserError(format_validation_error(
+                exc, f"backend {self.backend_name!r} backend_options")) from None
 
     def _randomize(self, ids: np.ndarray) -> None:
         """New draws for envs ``ids``: the drone batch rows (the backend's reset then applies

@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pydantic
 import pytest
 from gymnasium.vector import AutoresetMode
 
@@ -259,3 +260,31 @@ def test_masked_reset_needs_a_full_reset_first():
     env.set_track("circle-3")
     with pytest.raises(RuntimeError, match="set_track"):
         env.reset(options={"reset_mask": np.array([True, False])})
+
+
+class _OptionsBackend(MujocoRaceEnv):
+    """A backend with settings of its own."""
+
+    backend_name = "with-options"
+
+    class Options(pydantic.BaseModel):
+        model_config = pydantic.ConfigDict(extra="forbid")
+        port: int = pydantic.Field(14550, ge=1, le=65535)
+
+    options_model = Options
+
+
+def test_backend_options_are_validated_by_the_backend():
+    env = _OptionsBackend(track="straight-3", backend_options={"port": 14560})
+    assert env.backend_options.port == 14560
+    with pytest.raises(IcarusUserError, match=r"backend_options: invalid: port"):
+        _OptionsBackend(track="straight-3", backend_options={"port": 0})
+    with pytest.raises(IcarusUserError, match="takes no backend_options"):
+        icarus.make_env("mujoco", backend_options={"port": 1})
+
+
+def test_the_backend_gets_its_own_seeded_stream():
+    a, b = (icarus.make_env("mujoco", seed=11) for _ in range(2))
+    assert a.backend_seed == b.backend_seed
+    assert a.backend_rng.random() == b.backend_rng.random()
+    assert icarus.make_env("mujoco", seed=12).backend_seed != a.backend_seed
