@@ -5,12 +5,14 @@ BIN := $(VENV)/bin
 
 .PHONY: setup demo test lint clean
 
-$(BIN)/icarus: pyproject.toml
+$(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	# The CPU build of torch first: a plain `torch` requirement would pull a multi-GB CUDA build.
 	$(BIN)/pip install --quiet torch==2.13.0
 	$(BIN)/pip install --quiet -e ".[dev]"
+	# The in-repo plugins (their own packages, found through the icarus.backends entry point).
+	$(BIN)/pip install --quiet -e plugins/icarus-crazyflow
 	touch $(BIN)/icarus
 
 setup: $(BIN)/icarus

@@ -462,34 +462,44 @@ def check_backend(
         bool, typer.Option("--parity", help="Also compare an open-loop flight with MuJoCo.")
     ] = False,
     drone: Annotated[
-        str, typer.Option(help=DRONE_HELP + " The backend is built with it and checked "
-                               "against the ICARUS reference model of it.")
-    ] = "racer",
+        str | None, typer.Option(help=DRONE_HELP + " The backend is built with it and checked "
+                                      "against the ICARUS reference model of it (default: the "
+                                      "backend's own drone file, else racer).")
+    ] = None,
 ) -> None:
-    """Run the conformance suite on a backend: one line per check, exit 1 on any failure."""
+    """Run the conformance suite on a backend: one line per check, exit 1 on any failure
+    that the backend does not declare as a known deviation."""
     from .conformance import CHECKS, REQUIRED_CHECKS, run_check
     from .drone import resolve_drone
     from .errors import did_you_mean
     from .registry import get_backend
 
-    get_backend(name)
-    drone_params = resolve_drone(drone)
+    cls = get_backend(name)
+    drone_params = resolve_drone(drone or cls.default_drone or "racer")
     names = list(only or REQUIRED_CHECKS)
     if parity and "parity" not in names:
         names.append("parity")
     for check in names:
         if check not in CHECKS:
             raise IcarusUserError(f"unknown check {check!r}{did_you_mean(check, CHECKS)}")
-    failures = 0
+    failures = known = 0
     for check in names:
         result = run_check(name, check, drone_params)
-        failures += not result.passed
+        declared = cls.known_deviations.get(check) if drone is None else None
+        if not result.passed and declared:
+            known += 1
+        else:
+            failures += not result.passed
         mark = "[green]PASS[/green]" if result.passed else "[red]FAIL[/red]"
         detail = f"  ({result.detail})" if result.detail else ""
+        if not result.passed and declared:
+            detail += f"  (known deviation: {escape(declared)})"
         console.print(f"{mark} {result.name:<14} {result.figure}{detail}", highlight=False,
                       soft_wrap=True)
-    console.print(f"{len(names) - failures}/{len(names)} checks passed on backend {name!r} "
-                  f"with drone {drone_params.name!r}", highlight=False)
+    passed = len(names) - failures - known
+    console.print(f"{passed}/{len(names)} checks passed on backend {name!r} with drone "
+                  f"{drone_params.name!r}" + (f", {known} known deviation(s)" if known else ""),
+                  highlight=False)
     if failures:
         raise typer.Exit(1)
 

@@ -138,6 +138,11 @@ class DroneRacingEnv(VectorEnv):
     backend_name: ClassVar[str] = "abstract"
     #: The pydantic model of the backend's ``[env] backend_options`` (None: it takes none).
     options_model: ClassVar[type[BaseModel] | None] = None
+    #: For a simulator with an airframe of its own: the drone (preset or file) that describes
+    #: it; ``icarus check-backend`` and the contract tests use it when no drone is given.
+    default_drone: ClassVar[str | None] = None
+    #: Conformance checks the backend is known to fail, with the reason (shown, not hidden).
+    known_deviations: ClassVar[dict[str, str]] = {}
 
     def __init__(
         self,

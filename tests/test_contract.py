@@ -14,7 +14,17 @@ from icarus.registry import backend_names
 @pytest.mark.parametrize("check", REQUIRED_CHECKS)
 @pytest.mark.parametrize("backend", backend_names())
 def test_backend_conforms(backend: str, check: str) -> None:
-    result = run_check(backend, check)
+    """With the backend's own drone (a simulator's fitted drone file, else racer); a check
+    the backend declares as a known deviation must still fail (strict xfail)."""
+    from icarus.drone import resolve_drone
+    from icarus.registry import get_backend
+
+    cls = get_backend(backend)
+    result = run_check(backend, check, resolve_drone(cls.default_drone or "racer"))
+    if check in cls.known_deviations:
+        assert not result.passed, (f"{backend}/{check} passes now: remove it from "
+                                   f"{cls.__name__}.known_deviations")
+        pytest.xfail(cls.known_deviations[check])
     assert result.passed, f"{backend}/{check}: {result.figure} {result.detail}"
 
 
