@@ -257,10 +257,16 @@ def eval_cmd(
     from .registry import get_backend
     from .track import get_track
 
-    get_backend(backend)  # fail fast on names, before building anything
+    from .files import read_toml
+
+    backend_cls = get_backend(backend)  # fail fast on names, before building anything
     track_obj = get_track(track)
     check_policy_spec(policy, allow_pickle)
     run_env = run_env_table(policy)
+    if drone is None and backend_cls.default_drone and "drone" not in (
+            run_env[0] if run_env else {}) and (
+            config is None or "drone" not in read_toml(config, "config").get("env", {})):
+        drone = backend_cls.default_drone  # a simulator's own airframe, described by its file
     env_config = env_config_from(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,
