@@ -252,12 +252,11 @@ def eval_cmd(
     start randomization); --config and the flags change it, and the report says which."""
     from . import make_env
     from .evaluation import MAX_BATCH, evaluate, summarize, write_report
+    from .files import read_toml
     from .policies.loader import check_policy_spec, load_policy, run_env_table
     from .progress import eval_progress
     from .registry import get_backend
     from .track import get_track
-
-    from .files import read_toml
 
     backend_cls = get_backend(backend)  # fail fast on names, before building anything
     track_obj = get_track(track)
