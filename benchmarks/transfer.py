@@ -1,0 +1,70 @@
+"""The transfer benchmark: a pilot trained on MuJoCo, flown on MuJoCo, PyBullet and crazyflow.
+
+    python benchmarks/transfer.py RUN_DIR [RUN_DIR ...] [--episodes 100] [--seeds 100 200]
+
+Each run directory is a pilot of `icarus train` (for example with
+configs/crazyflow-straight3.toml). It is flown without randomization on its
+own track and episode settings: on MuJoCo and PyBullet with the run's drone,
+and on crazyflow with crazyflow's own drone file (its airframe), 100 episodes
+on each evaluation seed. Writes benchmarks/results/transfer-<run name>.json
+and prints a Markdown row per backend.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[100, 200])
+    parser.add_argument("--backends", nargs="+", default=["mujoco", "pybullet", "crazyflow"])
+    args = parser.parse_args()
+
+    from icarus import make_env
+    from icarus.bench import provenance
+    from icarus.evaluation import evaluate, summarize
+    from icarus.files import read_toml
+    from icarus.policies.loader import load_policy
+    from icarus.registry import get_backend
+
+    origin = provenance("python benchmarks/transfer.py " + " ".join(sys.argv[1:]))
+    for run in args.runs:
+        env_table = dict(read_toml(run / "config.toml", "run config")["env"])
+        env_table["randomize"] = {}
+        track = read_toml(run / "config.toml", "run config")["train"]["track"]
+        rows = {}
+        for backend in args.backends:
+            table = dict(env_table)
+            own = get_backend(backend).default_drone
+            if own:  # a simulator with its own airframe flies its drone file
+                table["drone"] = own
+            for seed in args.seeds:
+                results = evaluate(
+                    lambda n, table=table, backend=backend, seed=seed, track=track: make_env(
+                        backend, track, num_envs=n, seed=seed, config=table),
+                    lambda env, run=run: load_policy(str(run), env, warn=lambda m: None),
+                    episodes=args.episodes, seed=seed)
+                report = summarize(results, {"backend": backend, "seed": seed})
+                rows.setdefault(backend, {})[seed] = report["metrics"]
+            m = rows[backend]
+            cells = " / ".join(f"{m[s]['success_rate_pct']:.0f} %" for s in args.seeds)
+            laps = " / ".join("-" if m[s]["avg_lap_time"] is None else
+                              f"{m[s]['avg_lap_time']:.3f} s" for s in args.seeds)
+            gates = " / ".join(f"{m[s]['avg_gates_passed']:.2f}" for s in args.seeds)
+            print(f"| {run.name} | {backend} | {cells} | {gates} | {laps} |", flush=True)
+        out = ROOT / "benchmarks" / "results" / f"transfer-{run.name}.json"
+        out.write_text(json.dumps({**origin, "run": str(run), "track": track,
+                                   "episodes": args.episodes, "results": rows},
+                                  indent=2, default=str) + "\n")
+
+
+if __name__ == "__main__":
+    main()
