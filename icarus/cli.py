@@ -203,6 +203,25 @@ def drones_show(
         console.print(f"source: {escape(drone.source)}", highlight=False)
 
 
+@app.command()
+def pilots(
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """List the shipped pilots: what each was trained on and where it is meant to fly."""
+    from .policies.loader import shipped_pilots
+
+    entries = shipped_pilots()
+    if as_json:
+        typer.echo(json.dumps(entries, indent=2))
+        return
+    table = Table("pilot", "drone", "track", "trained on", "observation", "intended for")
+    for e in entries:
+        table.add_row(e["name"], str(e["drone"]), str(e["track"]), str(e["backend"]),
+                      e["observation"], ", ".join(map(str, e["intended_for"])))
+    console.print(table)
+    console.print("Fly one with `icarus eval --policy NAME`.")
+
+
 @app.command("eval")
 def eval_cmd(
     policy: Annotated[str, typer.Option(help="'scripted', or a trained policy.")] = "scripted",

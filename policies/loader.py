@@ -16,20 +16,38 @@ def _scripted(env: DroneRacingEnv) -> ScriptedPilot:
     return ScriptedPilot(env.drone, hover=env.track_arrays.hover)
 
 
-PRETRAINED = Path(__file__).parent / "pretrained" / "straight3.npz"
-
-
-def _pretrained(env: DroneRacingEnv) -> Any:
-    from .pilots import NumpyPilot
-
-    return NumpyPilot(PRETRAINED)
-
+PILOTS_DIR = Path(__file__).parent / "pretrained"
+#: The shipped pilots: name -> weights-only file in ``PILOTS_DIR`` (its meta says what it was
+#: trained on and which backends it is meant to fly; ``icarus pilots`` lists them).
+SHIPPED_PILOTS: dict[str, str] = {
+    "pretrained": "straight3.npz",
+    "crazyflow-straight3": "crazyflow-straight3.npz",
+}
+PRETRAINED = PILOTS_DIR / SHIPPED_PILOTS["pretrained"]
 
 # Named policies; paths to trained runs are handled by ``load_policy`` itself.
-NAMED_POLICIES: dict[str, Callable[[DroneRacingEnv], Any]] = {
-    "scripted": _scripted,
-    "pretrained": _pretrained,
-}
+NAMED_POLICIES: dict[str, Callable[[DroneRacingEnv], Any] | None] = {
+    "scripted": _scripted, **dict.fromkeys(SHIPPED_PILOTS)}
+
+
+def shipped_pilots() -> list[dict[str, Any]]:
+    """What each shipped pilot was made for: name, drone, track, backend, observation,
+    intended_for (the backends it is meant to fly)."""
+    import json
+
+    import numpy as np
+
+    out = []
+    for name, file in SHIPPED_PILOTS.items():
+        with np.load(PILOTS_DIR / file, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+        out.append({"name": name, "drone": meta.get("drone"),
+                    "track": meta.get("track", meta.get("trained_on")),
+                    "backend": meta.get("backend"), "observation": "race39",
+                    "control_hz": meta.get("control_hz"),
+                    "intended_for": meta.get("intended_for", [meta.get("backend")]),
+                    "command": meta.get("command")})
+    return out
 
 
 def resolve_policy_path(spec: str) -> Path:
@@ -84,9 +102,10 @@ def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False,
     refused with ``strict``. A ``.zip`` of a run that normalized observations needs its
     ``vecnormalize.pkl``.
     """
-    if spec in NAMED_POLICIES and spec != "pretrained":
-        return NAMED_POLICIES[spec](env)
-    path = PRETRAINED if spec == "pretrained" else resolve_policy_path(spec)
+    if spec == "scripted":
+        return _scripted(env)
+    path = PILOTS_DIR / SHIPPED_PILOTS[spec] if spec in SHIPPED_PILOTS else \
+        resolve_policy_path(spec)
     meta: dict[str, Any] = {}
     if path.suffix == ".npz":
         from .pilots import NumpyPilot

@@ -130,3 +130,22 @@ def test_usage_errors_are_clicks_message_and_exit_2(args, expected):
     proc = icarus_cli(*args)
     assert proc.returncode == 2
     assert expected in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_pilots_lists_the_shipped_pilots_and_each_flies():
+    result = runner.invoke(app, ["pilots", "--json"])
+    assert result.exit_code == 0
+    entries = json.loads(result.stdout)
+    assert {e["name"] for e in entries} >= {"pretrained", "crazyflow-straight3"}
+    for e in entries:
+        assert set(e) >= {"name", "drone", "track", "backend", "observation", "intended_for"}
+        assert e["intended_for"] and e["observation"] == "race39"
+    from icarus import make_env
+    from icarus.policies.loader import load_policy
+
+    for e in entries:  # each loads, on its own drone, without a word
+        env = make_env("mujoco", e["track"], drone=e["drone"] if e["drone"] == "racer" else
+                       "plugins/icarus-crazyflow/icarus_crazyflow/cf21B_500.toml")
+        warnings: list[str] = []
+        load_policy(e["name"], env, warn=warnings.append)
+        assert warnings == [], warnings

@@ -64,3 +64,16 @@ def test_body_rates_follow_flu_and_are_not_levelled(env):
 def test_backend_options_pick_the_airframe():
     with pytest.raises(icarus.errors.IcarusUserError, match="backend_options"):
         icarus.make_env("crazyflow", backend_options={"drone": 5})
+
+
+def test_the_shipped_crazyflow_pilot_flies_crazyflow():
+    """Trained only on MuJoCo (the sysid-fitted drone, randomized); flown on crazyflow."""
+    from icarus.evaluation import evaluate, summarize
+    from icarus.policies.loader import load_policy
+    from icarus.registry import get_backend
+
+    drone = get_backend("crazyflow").default_drone
+    results = evaluate(lambda n: icarus.make_env("crazyflow", "straight-3", num_envs=n, seed=5,
+                                                 drone=drone),
+                       lambda env: load_policy("crazyflow-straight3", env), episodes=20, seed=5)
+    assert summarize(results, {})["metrics"]["success_rate_pct"] >= 90.0
