@@ -1,12 +1,11 @@
 """Drones as data: TOML files, the presets, `icarus drones`, and --drone everywhere."""
 
 import json
-import subprocess
-import sys
 import tomllib
 
 import numpy as np
 import pytest
+from test_cli import icarus_cli as _cli
 from typer.testing import CliRunner
 
 import icarus
@@ -16,11 +15,6 @@ from icarus.drone import AIGP, PRESETS, RACER, DroneParams, resolve_drone
 from icarus.errors import IcarusUserError
 
 runner = CliRunner()
-
-
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "icarus.cli", *args], capture_output=True,
-                          text=True, timeout=300)
 
 
 def test_drones_lists_every_preset_with_its_source():
