@@ -17,8 +17,8 @@ $(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 
 setup: $(BIN)/icarus
 
-# The main job: train a PPO pilot briefly (~1 minute on 2 cores) on MuJoCo, evaluate it,
-# then fly the shipped pretrained pilot (trained the same way for ~2.5 minutes).
+# The main job: train a PPO pilot briefly (300k steps, under a minute on 2 cores) on MuJoCo,
+# evaluate it, then fly the shipped pretrained pilot (the 1 M-step straight-3 benchmark run).
 demo: setup
 	rm -rf out/demo-run
 	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 300000 --seed 0 --out out/demo-run --eval-episodes 20
