@@ -140,7 +140,7 @@ class Recording:
 # --- the excitation ----------------------------------------------------------------------
 
 
-def _schedule(control_hz: int) -> list[tuple[str, float, dict[str, Any]]]:
+def _schedule() -> list[tuple[str, float, dict[str, Any]]]:
     """(kind, seconds, parameters) of the excitation's phases."""
     phases: list[tuple[str, float, dict[str, Any]]] = [("hold", 1.0, {})]
     for level in (0.35, -0.35, 0.7, -0.7, 1.0, -1.0, 0.2, -0.2):  # thrust steps (action)
@@ -185,8 +185,7 @@ def excite(env, guess: DroneParams, seconds_scale: float = 1.0) -> Recording:
 
     record(obs[0].astype(np.float64), True)
     actions = []
-    max_rate = np.asarray(guess.max_body_rate)
-    for kind, seconds, p in _schedule(hz):
+    for kind, seconds, p in _schedule():
         n = max(1, int(round(seconds * seconds_scale * hz)))
         for i in range(n):
             o = obs[0].astype(np.float64)
@@ -230,7 +229,6 @@ def excite(env, guess: DroneParams, seconds_scale: float = 1.0) -> Recording:
             record(obs[0].astype(np.float64), done)
             if done:
                 z_hold = float(obs[0, 2])
-    del max_rate
     arrays = {k: np.array(v) for k, v in rows.items()}
     return Recording(hz, env.config.physics_hz, np.array(actions), arrays["velocity"],
                      arrays["rpy"], arrays["gyro"], arrays["specific_force"],
@@ -239,8 +237,8 @@ def excite(env, guess: DroneParams, seconds_scale: float = 1.0) -> Recording:
 
 # --- the model and the fit ---------------------------------------------------------------
 
-#: Continuous parameters: (name, DroneParams field, axis or None).
 def _parameters(guess: DroneParams) -> list[tuple[str, str, int | None]]:
+    """The continuous parameters of the fit: (name, DroneParams field, axis or None)."""
     names: list[tuple[str, str, int | None]] = [
         ("thrust_to_weight", "thrust_to_weight", None),
         ("idle_thrust_fraction", "idle_thrust_fraction", None),
