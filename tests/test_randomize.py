@@ -104,11 +104,14 @@ def test_parity_holds_with_every_field_randomized():
 
 
 def test_drawn_latency_delays_each_drone_by_its_own_draw():
-    env = _env(randomize={"command_latency": [0.0, 0.02]}, num_envs=16)
+    env = _env(randomize={"command_latency": [0.0, 0.02], "thrust_latency": [0.0, 0.03]},
+               num_envs=16)
     env.reset(seed=2)
-    drawn = np.floor(env.drone_batch.rate_latency[:, 0] / env.physics_dt + 0.5 + 1e-9)
-    np.testing.assert_array_equal(env.dynamics.queue.rate_delay, drawn.astype(int))
-    assert len(set(drawn)) > 3
+    for field, delays in (("rate_latency", env.dynamics.queue.rate_delay),
+                          ("thrust_latency", env.dynamics.queue.thrust_delay)):
+        drawn = np.floor(getattr(env.drone_batch, field)[:, 0] / env.physics_dt + 0.5 + 1e-9)
+        np.testing.assert_array_equal(delays, drawn.astype(int))
+        assert len(set(drawn)) > 3
 
 
 def test_imu_bias_and_noise_are_drawn_per_episode():

@@ -166,12 +166,13 @@ def draw(config: RandomizeConfig, nominal: DroneParams, rng: np.random.Generator
             out[name] = _draw(rng, spec, np.full((n, 1), sensors[name]), False, n)
         else:
             targets, per_axis = DRONE_FIELDS[name]
-            value = _draw(rng, spec, getattr(base, targets[0]), per_axis, n)
+            first = getattr(base, targets[0])
+            value = _draw(rng, spec, first, per_axis, n)
             out[targets[0]] = value
-            for target in targets[1:]:  # the same draw for the fields that go together
-                nominal_first = getattr(base, targets[0])
-                ratio = np.divide(value, nominal_first, out=np.ones_like(value),
-                                  where=nominal_first != 0)
-                out[target] = (value if isinstance(spec, tuple) and target in (
-                    "motor_tau_down",) else getattr(base, target) * ratio)
+            # the fields that go with it: an absolute motor time constant is both lags; else
+            # they scale with the first by the same factor (rate I and D with P)
+            ratio = np.divide(value, first, out=np.ones_like(value), where=first != 0)
+            for target in targets[1:]:
+                same = isinstance(spec, tuple) and name == "motor_time_constant"
+                out[target] = value if same else getattr(base, target) * ratio
     return out
