@@ -30,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 from icarus.env import EnvConfig
 from icarus.errors import IcarusUserError
 from icarus.observation import OBS_DIM
-from icarus.track import Track, get_track
+from icarus.tracks import Track, TrackBatch, get_track
 
 SEED_STRIDE = 1_000_003
 
@@ -138,9 +138,9 @@ class SplitEnv:
             raise IcarusUserError(f"workers must be 1..num_envs ({num_envs}), got {workers}")
         self.config = EnvConfig.build(config, **overrides)
         self.track = get_track(track)
-        self.track_arrays = self.track.arrays()
-        self.drone = get_preset(self.config.drone)
         self.num_envs = num_envs
+        self.track_batch = TrackBatch.from_tracks([self.track] * self.num_envs)
+        self.drone = get_preset(self.config.drone)
         self.control_dt = 1.0 / self.config.control_hz
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -199,7 +199,7 @@ class SplitEnv:
 
     def set_track(self, track: str | Track) -> None:
         self.track = get_track(track)
-        self.track_arrays = self.track.arrays()
+        self.track_batch = TrackBatch.from_tracks([self.track] * self.num_envs)
         self._call("set_track", [self.track] * len(self._conns))
 
     def close(self) -> None:

@@ -8,7 +8,8 @@ import gymnasium as gym
 
 from .env import DroneRacingEnv, EnvConfig
 from .observation import OBS_DIM, OBS_LAYOUT
-from .track import Gate, Track, get_track
+from .tracks import Gate, Track, get_track
+from .tracks.source import TrackSource
 
 __version__ = "0.1.0"
 __all__ = [
@@ -25,13 +26,18 @@ __all__ = [
 
 def make_env(
     backend: str = "mujoco",
-    track: str | Track = "straight-3",
+    track: str | Track | list | TrackSource = "straight-3",
     num_envs: int = 1,
     seed: int | None = None,
     config: EnvConfig | dict | None = None,
     **overrides: Any,
 ) -> DroneRacingEnv:
     """A batched racing env on ``backend`` (a registered name), ``num_envs`` drones.
+
+    ``track``: a built-in name or a TOML file (every env flies it), a ``Track``, a list of
+    them (a track per env: env i starts on ``track[i % len]``, later episodes draw from the
+    list) or a ``TrackSource`` such as ``icarus.tracks.source.GeneratedTracks()`` (a new
+    generated track every episode).
 
     ``config`` (an ``EnvConfig`` or a dict) and keyword ``overrides`` of its
     fields set everything else, for example ``drone="crazyflie"``,

@@ -106,7 +106,7 @@ def tracks(
     """List built-in tracks (N is the gate count, e.g. circle-8)."""
     if ctx.invoked_subcommand is not None:
         return
-    from .track import builtin_track_help
+    from .tracks import builtin_track_help
 
     entries = builtin_track_help()
     if as_json:
@@ -130,7 +130,7 @@ def tracks_show(
     as_toml: Annotated[bool, typer.Option("--toml", help="Print as a TOML track file.")] = False,
 ) -> None:
     """Print the gates of a track."""
-    from .track import get_track
+    from .tracks import get_track
 
     track = get_track(name)
     if as_json:
@@ -275,7 +275,7 @@ def eval_cmd(
     from .policies.loader import check_policy_spec, load_policy, run_env_table
     from .progress import eval_progress
     from .registry import get_backend
-    from .track import get_track
+    from .tracks import get_track
 
     backend_cls = get_backend(backend)  # fail fast on names, before building anything
     track_obj = get_track(track)
@@ -391,9 +391,9 @@ def train(
 ) -> None:
     """Train a PPO pilot; the run directory gets config, TensorBoard logs, checkpoints,
     the final model and an evaluation report (eval.json)."""
-    from .config import load_run_config
+    from .config import GENERATED, load_run_config
     from .registry import get_backend
-    from .track import get_track
+    from .tracks import get_track
     from .training import TrainingInterrupted, evaluate_run, load_resume_config
     from .training import train as run_training
 
@@ -410,7 +410,8 @@ def train(
         run_config = load_run_config(config, {"drone": drone}, **flags)
     t = run_config.train
     get_backend(t.backend)  # fail fast on names, before building anything
-    get_track(t.track)
+    if t.track != GENERATED:
+        get_track(t.track)
     if out is None:
         out = Path("runs") / f"{Path(t.track).stem}-seed{t.seed}"
     try:

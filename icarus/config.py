@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .env import EnvConfig
 from .errors import IcarusUserError, format_validation_error
+from .tracks.generator import GeneratorConfig
 
 
 class TrainConfig(BaseModel):
@@ -32,7 +33,8 @@ class TrainConfig(BaseModel):
     backend: str = Field("mujoco", description="Physics backend (see `icarus backends`).")
     track: str = Field(
         "straight-3",
-        description="Track name or TOML file; with a curriculum, its family gives the stages.",
+        description="Track name or TOML file; with a curriculum, its family gives the stages; "
+        "'generated': a new generated track every episode ([tracks]).",
     )
     steps: int = Field(
         1_000_000, ge=1, le=10_000_000_000, description="Total env steps (all drones) to train."
@@ -151,6 +153,47 @@ def _family_of(track: str) -> str:
     return head
 
 
+class TracksConfig(BaseModel):
+    """Generated tracks for ``[train] track = "generated"``: the generator, the seed range
+    training draws from (recorded, so ``icarus eval --tracks generated`` can refuse seeds a
+    pilot trained on) and the sampling of difficulty levels."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    seeds: tuple[int, int] = Field(
+        (0, 20_000), description="Track seeds training draws from: [low, high)."
+    )
+    levels: int = Field(
+        1, ge=1, le=20,
+        description="Difficulty levels (generator.level); the top level is [tracks.generator] "
+        "itself. 1: every track at full difficulty.",
+    )
+    sampling: Literal["uniform", "learning_progress"] = Field(
+        "uniform",
+        description="How levels are drawn: uniformly, or by learning progress (levels whose "
+        "success is changing, see icarus.curriculum.tracks).",
+    )
+    generator: GeneratorConfig = Field(default_factory=GeneratorConfig)
+
+    @model_validator(mode="after")
+    def _seed_range(self) -> TracksConfig:
+        lo, hi = self.seeds
+        if not 0 <= lo < hi:
+            raise ValueError(f"seeds: a range [low, high) with 0 <= low < high, got [{lo}, {hi}]")
+        if self.sampling == "learning_progress" and self.levels < 2:
+            raise ValueError("sampling = 'learning_progress' needs levels >= 2 (one level "
+                             "leaves nothing to choose); set levels = 5, say")
+        return self
+
+    def source(self):
+        from .tracks.source import GeneratedTracks
+
+        return GeneratedTracks(self.generator, self.seeds, self.levels)
+
+
+GENERATED = "generated"  # the [train] track name that trains on [tracks]
+
+
 class RunConfig(BaseModel):
     """The resolved configuration of a training run (written to the run directory)."""
 
@@ -159,6 +202,20 @@ class RunConfig(BaseModel):
     env: EnvConfig = Field(default_factory=EnvConfig)
     train: TrainConfig = Field(default_factory=TrainConfig)
     curriculum: CurriculumConfig = Field(default_factory=CurriculumConfig)
+    tracks: TracksConfig = Field(default_factory=TracksConfig)
+
+    @model_validator(mode="after")
+    def _one_curriculum(self) -> RunConfig:
+        if self.train.track == GENERATED and self.curriculum.enabled:
+            raise ValueError(
+                "[curriculum] (gate-count stages) and track = 'generated' do not combine; "
+                "for generated tracks use [tracks] levels and sampling = 'learning_progress'")
+        return self
+
+    def track_source(self, track: str | None = None):
+        """What ``make_env(track=...)`` gets: the generated-track source or the track name."""
+        track = track or self.train.track
+        return self.tracks.source() if track == GENERATED else track
 
     def to_toml(self) -> str:
         """TOML that ``load_run_config`` reads back to the same config."""
@@ -167,7 +224,8 @@ class RunConfig(BaseModel):
         return write_toml(self.model_dump(mode="json", exclude_none=True))
 
 
-TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig}
+TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig,
+          "tracks": TracksConfig}
 
 
 def read_config_tables(config_file: Path) -> dict[str, Any]:
@@ -205,4 +263,7 @@ def load_run_config(config_file: Path | None = None, env_flags: dict[str, Any] |
             tables[name] = model.model_validate(table)
         except ValidationError as exc:
             raise IcarusUserError(format_validation_error(exc, source)) from None
-    return RunConfig(**tables)
+    try:
+        return RunConfig(**tables)
+    except ValidationError as exc:
+        raise IcarusUserError(format_validation_error(exc, str(config_file or "config"))) from None

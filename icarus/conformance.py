@@ -27,7 +27,7 @@ from .dynamics.reference import simulate
 from .env import DroneRacingEnv
 from .observation import OBS_DIM, OBS_LAYOUT
 from .state import GRAVITY
-from .track import Gate, Track
+from .tracks import Gate, Track
 
 
 @dataclass

@@ -25,7 +25,7 @@ contract, which the adapter in ``icarus.policies.vecenv`` relies on.
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -38,11 +38,12 @@ from .drone import PRESETS, DroneParams, resolve_drone
 from .dynamics import DroneBatch, DroneDynamics
 from .dynamics.randomize import RandomizeConfig, draw
 from .errors import IcarusUserError, format_validation_error
-from .observation import LOOKAHEAD_GATES, OBS_DIM, build_observation
+from .observation import LOOKAHEAD_GATES, OBS_DIM, build_observation, gate_frame_view
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events, lookahead_gates
 from .reward import RewardConfig, RewardShaper, progress_potential
 from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
-from .track import Track, get_track
+from .tracks import Track, TrackBatch
+from .tracks.source import FixedTrack, TrackSource, as_track_source
 
 _CRASH_CAUSE_NAMES = np.array(CRASH_CAUSES, dtype=object)
 
@@ -75,6 +76,13 @@ class EnvConfig(BaseModel):
     )
     imu_accel_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, m/s^2.")
     imu_gyro_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, rad/s.")
+    observation: Literal["race39", "gate_frame"] = Field(
+        "race39",
+        description="Observation layout (both 39-D, same slots): 'race39' has world position, "
+        "velocity and yaw; 'gate_frame' the same slots in a frame on the last passed gate "
+        "(or the start pose): no absolute position or heading, altitude kept (the ground "
+        "is an obstacle). See docs/observation.md.",
+    )
     hover_tolerance: float = Field(
         0.3, gt=0, allow_inf_nan=False,
         description="Hover task: success if within this distance of the target at the time limit.",
@@ -146,7 +154,7 @@ class DroneRacingEnv(VectorEnv):
 
     def __init__(
         self,
-        track: str | Track = "straight-3",
+        track: str | Track | list | TrackSource = "straight-3",
         num_envs: int = 1,
         seed: int | None = None,
         config: EnvConfig | dict | None = None,
@@ -155,7 +163,6 @@ class DroneRacingEnv(VectorEnv):
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise IcarusUserError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.config = EnvConfig.build(config, **overrides)
-        self.track = get_track(track)
         self.drone: DroneParams = resolve_drone(self.config.drone)
         self.num_envs = int(num_envs)
         self.control_dt = 1.0 / self.config.control_hz
@@ -169,7 +176,6 @@ class DroneRacingEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
         self.shaper = RewardShaper(self.config.reward, self.num_envs)
-        self._set_track_arrays()
         n = self.num_envs
         self.backend_options = self._validate_backend_options()
         self.drone_batch = DroneBatch.from_params(self.drone, self.num_envs)
@@ -190,7 +196,10 @@ class DroneRacingEnv(VectorEnv):
         self._potential = np.zeros(n)
         self._gate_speed_sum = np.zeros(n)
         self._no_normal = np.zeros((n, 3))
-        self._needs_reset = True
+        self._rows = np.arange(n)
+        self._track_id = np.zeros(n, dtype=np.int64)
+        self._track_level = np.zeros(n, dtype=np.int64)
+        self.set_track(track)
         self.physics_init()
 
     # --- the backend contract ---------------------------------------------------------
@@ -251,8 +260,8 @@ class DroneRacingEnv(VectorEnv):
                 "reset_mask after construction or set_track()"
             )
         ids = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
-        self._reset_envs(ids)
-        self._needs_reset = False
+        self._reset_envs(ids, first=self._first_tracks)
+        self._needs_reset = self._first_tracks = False
         self._state = self.physics_state()
         self._specific_force_at_rest(ids)
         return self._observe().copy(), {}
@@ -292,7 +301,7 @@ class DroneRacingEnv(VectorEnv):
         self._state = state
         self._steps += 1
 
-        ta = self.track_arrays
+        ta, rows = self.track_batch, self._rows
         target = self._course_index % ta.num_gates
         if ta.hover:
             passed = np.zeros(self.num_envs, dtype=bool)
@@ -305,7 +314,8 @@ class DroneRacingEnv(VectorEnv):
         crashed = cause != CRASH_NONE
         passed &= ~crashed
         potential_after = progress_potential(
-            state.position, ta.centers[target], ta.normals[target], self.config.reward.progress_mode
+            state.position, ta.centers[rows, target], ta.normals[rows, target],
+            self.config.reward.progress_mode,
         )
         self._gate_speed_sum[passed] += np.linalg.norm(state.velocity[passed], axis=1)
         self._course_index += passed
@@ -322,7 +332,7 @@ class DroneRacingEnv(VectorEnv):
             completed=completed,
             velocity=state.velocity,
             # a hover target has no passage direction: no alignment reward there
-            gate_normal=self._no_normal if ta.hover else ta.normals[target],
+            gate_normal=self._no_normal if ta.hover else ta.normals[rows, target],
             rpy=rpy,
             angular_velocity=state.angular_velocity,
             dt=self.control_dt,
@@ -333,14 +343,15 @@ class DroneRacingEnv(VectorEnv):
         if passed.any():  # re-base the potential on the new target gate
             ids = np.flatnonzero(passed)
             self._potential[ids] = progress_potential(
-                state.position[ids], ta.centers[new_target[ids]], ta.normals[new_target[ids]],
+                state.position[ids], ta.centers[ids, new_target[ids]],
+                ta.normals[ids, new_target[ids]],
                 self.config.reward.progress_mode,
             )
 
         elapsed = self._steps * self.control_dt
         gates_passed = self._course_index - self._start_index
         if ta.hover:
-            distance = np.linalg.norm(state.position - ta.centers[0], axis=1)
+            distance = np.linalg.norm(state.position - ta.centers[:, 0], axis=1)
             success = truncated & (distance < self.config.hover_tolerance)
         else:
             success = completed
@@ -359,6 +370,9 @@ class DroneRacingEnv(VectorEnv):
             "speed_at_gates_sum": self._gate_speed_sum.copy(),
             "episode_done": done,
         }
+        if not self.track_source.fixed:  # which track each env flew this step
+            info["track_id"] = self._track_id.copy()
+            info["track_level"] = self._track_level.copy()
         if self.randomized:  # the draws of the episode each env flew this step
             info["randomization"] = self.randomization()
         obs = self._observe(rpy=rpy)
@@ -380,10 +394,12 @@ class DroneRacingEnv(VectorEnv):
     def _seed_streams(self, seed: int | None) -> None:
         """One generator per random source, so turning one on leaves the others unchanged:
         start poses (``_rng``, seeded as it always was), sensor noise (``_sensor_rng``), the
-        randomization draws (``_drone_rng``) and the backend's own (``backend_rng``)."""
+        randomization draws (``_drone_rng``), the backend's own (``backend_rng``) and the
+        tracks of a track source that draws (``_track_rng``)."""
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        sensor, drone, backend = np.random.SeedSequence(seed).spawn(3)
+        sensor, drone, backend, tracks = np.random.SeedSequence(seed).spawn(4)
+        self._track_rng = np.random.default_rng(tracks)
         self._sensor_rng = np.random.default_rng(sensor)
         self._drone_rng = np.random.default_rng(drone)
         #: The backend's own random stream (a simulator with its own noise seeds from it:
@@ -435,23 +451,50 @@ class DroneRacingEnv(VectorEnv):
 
     # --- race logic composition --------------------------------------------------------
 
-    def set_track(self, track: str | Track) -> None:
-        """Fly ``track`` from now on; every env restarts (call ``reset`` after)."""
-        previous, self.track = self.track, get_track(track)
-        try:
-            self._set_track_arrays()
-        except IcarusUserError:
-            self.track = previous
-            raise
+    def set_track(self, track: str | Track | list | TrackSource) -> None:
+        """Fly ``track`` from now on: a name, a file, a ``Track``, a list of them (a track
+        per env) or a ``TrackSource``; every env restarts (call ``reset`` after)."""
+        source = as_track_source(track)
+        fixed = source.track if isinstance(source, FixedTrack) else None
+        if isinstance(source, FixedTrack) or hasattr(source, "tracks"):
+            for t in [fixed] if fixed is not None else source.tracks:
+                self._check_start_clearance(t)
+        self.track_source = source
+        self.track_batch = TrackBatch.allocate(self.num_envs, source.max_gates, source.hover)
+        if fixed is not None:
+            self.track_batch.set_rows(np.arange(self.num_envs), [fixed] * self.num_envs)
+        self.env_tracks: list[Track | None] = [fixed] * self.num_envs
         self._needs_reset = True
+        self._first_tracks = not source.fixed
 
-    def _set_track_arrays(self) -> None:
-        self._check_start_clearance()
-        self.track_arrays = self.track.arrays()
+    @property
+    def track(self) -> Track:
+        """The track every env flies (an env with a track per env has none: read
+        ``env_tracks[i]``, the track env i flies now)."""
+        if isinstance(self.track_source, FixedTrack):
+            return self.track_source.track
+        raise RuntimeError(
+            f"this env flies a track per env ({self.track_source.name}); read env.env_tracks[i]")
 
-    def _check_start_clearance(self) -> None:
+    def _assign_tracks(self, ids: np.ndarray, first: bool) -> None:
+        """New tracks for envs ``ids`` from the track source (nothing to do when fixed)."""
+        source = self.track_source
+        if source.fixed or ids.size == 0:
+            return
+        got = source.first(self.num_envs, self._track_rng) if first else source.draw(
+            ids.size, self._track_rng)
+        if not hasattr(source, "tracks"):  # drawn anew: check each
+            for t in got.tracks:
+                self._check_start_clearance(t)
+        self.track_batch.set_rows(ids, got.tracks)
+        for i, t in zip(ids, got.tracks, strict=True):
+            self.env_tracks[i] = t
+        self._track_id[ids] = got.ids
+        self._track_level[ids] = got.levels
+
+    def _check_start_clearance(self, track: Track) -> None:
         """Start noise must not put a drone on the ground before it has flown."""
-        cfg, track = self.config, self.track
+        cfg = self.config
         heights = [("start_position", track.start_position[2])]
         if cfg.random_start_gate:
             heights += [(f"gates[{i}]", g.position[2]) for i, g in enumerate(track.gates)]
@@ -466,18 +509,25 @@ class DroneRacingEnv(VectorEnv):
 
     def _start_states(self, ids: np.ndarray) -> tuple[DroneState, np.ndarray]:
         """Start states for envs ``ids`` and the course index each starts at."""
-        n, ta, cfg = ids.size, self.track_arrays, self.config
-        position = np.tile(np.asarray(self.track.start_position, dtype=np.float64), (n, 1))
-        yaw = np.full(n, self.track.start_yaw, dtype=np.float64)
+        n, ta, cfg = ids.size, self.track_batch, self.config
+        position = ta.start_position[ids].copy()
+        yaw = ta.start_yaw[ids].copy()
         course_index = np.zeros(n, dtype=np.int64)
-        if cfg.random_start_gate and not ta.hover and ta.course_length > 1:
+        course_length, num_gates = ta.course_length[ids], ta.num_gates[ids]
+        if cfg.random_start_gate and not ta.hover and (course_length > 1).any():
             # k = -1 is the track's start pose; k >= 0 starts just past gate k. On lapped
             # tracks k is drawn over the first lap, so the start pose keeps its share.
-            k = self._rng.integers(-1, min(ta.course_length - 1, ta.num_gates), size=n)
+            high = np.minimum(course_length - 1, num_gates)
+            if (high == high[0]).all():  # one track: the draw as it always was
+                k = self._rng.integers(-1, int(high[0]), size=n)
+            else:
+                k = self._rng.integers(-1, high)
+            k[course_length <= 1] = -1
             at_gate = k >= 0
-            gate = k[at_gate] % ta.num_gates
-            position[at_gate] = ta.centers[gate] + 0.5 * ta.normals[gate]
-            yaw[at_gate] = np.arctan2(ta.normals[gate, 1], ta.normals[gate, 0])
+            rows, gate = ids[at_gate], k[at_gate] % num_gates[at_gate]
+            normal = ta.normals[rows, gate]
+            position[at_gate] = ta.centers[rows, gate] + 0.5 * normal
+            yaw[at_gate] = np.arctan2(normal[:, 1], normal[:, 0])
             course_index[at_gate] = k[at_gate] + 1
         noise = cfg.start_position_noise
         position += self._rng.uniform(-noise, noise, size=(n, 3))
@@ -487,23 +537,25 @@ class DroneRacingEnv(VectorEnv):
         state = DroneState(position, euler_to_quat(rpy), np.zeros((n, 3)), np.zeros((n, 3)))
         return state, course_index
 
-    def _reset_envs(self, ids: np.ndarray) -> DroneState | None:
-        """Restart envs ``ids``; returns the start states they were given."""
+    def _reset_envs(self, ids: np.ndarray, first: bool = False) -> DroneState | None:
+        """Restart envs ``ids`` (on new tracks, if the source draws); returns their start
+        states."""
         if ids.size == 0:
             return None
+        self._assign_tracks(ids, first)
         start, course_index = self._start_states(ids)
         if self.randomized:
             self._randomize(ids)
         self.physics_reset(ids, start)
-        ta = self.track_arrays
-        target = course_index % ta.num_gates
+        ta = self.track_batch
+        target = course_index % ta.num_gates[ids]
         self._steps[ids] = 0
         self._course_index[ids] = course_index
         self._start_index[ids] = course_index
         self._gate_speed_sum[ids] = 0.0
         self.shaper.reset(ids)
         self._potential[ids] = progress_potential(
-            start.position, ta.centers[target], ta.normals[target],
+            start.position, ta.centers[ids, target], ta.normals[ids, target],
             self.config.reward.progress_mode,
         )
         return start
@@ -511,9 +563,9 @@ class DroneRacingEnv(VectorEnv):
     def _observe(self, ids: np.ndarray | None = None,
                  rpy: np.ndarray | None = None) -> np.ndarray:
         """Fill the observation buffer from the current state (only rows ``ids`` if given)."""
-        ta, cfg = self.track_arrays, self.config
+        ta, cfg = self.track_batch, self.config
         s = self._state if ids is None else self._state.subset(ids)
-        rows = slice(None) if ids is None else ids
+        rows = np.arange(self.num_envs) if ids is None else ids
         rotmat = quat_to_rotmat(s.quaternion)
         specific_force = self._specific_force[rows]
         gyro = s.angular_velocity
@@ -527,22 +579,46 @@ class DroneRacingEnv(VectorEnv):
             specific_force = specific_force + bias[:, :3]
             gyro = gyro + bias[:, 3:]
         course_index, steps = self._course_index[rows], self._steps[rows]
-        ahead = lookahead_gates(course_index, ta, LOOKAHEAD_GATES)
+        ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
+                                LOOKAHEAD_GATES)
+        position, velocity = s.position, s.velocity
+        rpy = quat_to_euler(s.quaternion) if rpy is None else rpy
+        if cfg.observation == "gate_frame":
+            position, velocity, rpy = gate_frame_view(
+                position, velocity, rpy, *self._frames(rows, course_index))
         out = self._obs if ids is None else np.empty((ids.size, OBS_DIM), dtype=np.float32)
         build_observation(
             out,
-            position=s.position,
-            velocity=s.velocity,
+            position=position,
+            velocity=velocity,
             rotmat=rotmat,
-            rpy=quat_to_euler(s.quaternion) if rpy is None else rpy,
+            rpy=rpy,
             angular_velocity=s.angular_velocity,
             specific_force_body=specific_force,
             gyro_body=gyro,
-            lookahead_centers=ta.centers[ahead],
-            course_progress=np.minimum(course_index / ta.course_length, 1.0),
+            lookahead_offsets=ta.centers[rows[:, None], ahead] - s.position[:, None, :],
+            velocity_world=s.velocity,
+            course_progress=np.minimum(course_index / ta.course_length[rows], 1.0),
             time_fraction=np.minimum(steps / self.max_steps, 1.0),
-            target_gate_fraction=(course_index % ta.num_gates) / ta.num_gates,
+            target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
         )
         if ids is not None:
             self._obs[ids] = out
         return self._obs
+
+    def _frames(self, rows: np.ndarray, course_index: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(origin (n, 3), heading (n,)) of each env's gate frame: the last gate it passed,
+        or its track's start pose before the first."""
+        ta = self.track_batch
+        origin = ta.start_position[rows].copy()
+        heading = ta.start_yaw[rows].copy()
+        passed = course_index > 0
+        if passed.any():
+            r = rows[passed]
+            last = (course_index[passed] - 1) % ta.num_gates[r]
+            origin[passed] = ta.centers[r, last]
+            normal = ta.normals[r, last]
+            heading[passed] = np.arctan2(normal[:, 1], normal[:, 0])
+        return origin, heading
+

@@ -40,6 +40,8 @@ class EpisodeResult:
     reward: float
     start_gate: int
     path: list[list[float]] = field(default_factory=list)  # positions, when recorded
+    track_id: int = 0  # the track's index in a list, or its generator seed
+    track_level: int = 0  # the generator difficulty level (0 for a fixed track)
 
 
 def evaluate(
@@ -49,16 +51,29 @@ def evaluate(
     seed: int = 0,
     record_paths: bool = False,
     progress: Callable[[int], None] | None = None,
+    tracks: list | None = None,
 ) -> list[EpisodeResult]:
-    """Run ``episodes`` episodes; ``env_factory(n)`` makes an env of ``n`` drones."""
+    """Run ``episodes`` episodes; ``env_factory(n)`` makes an env of ``n`` drones.
+
+    ``tracks``: one track per episode (episode k flies ``tracks[k]``; ``track_id`` is then
+    k), for evaluations over many tracks; otherwise the env's own track source decides."""
+    if tracks is not None and len(tracks) < episodes:
+        raise ValueError(f"{episodes} episodes need as many tracks, got {len(tracks)}")
     results: list[EpisodeResult] = []
     round_index = 0
     while len(results) < episodes:
-        n = min(MAX_BATCH, episodes - len(results))
+        start = len(results)
+        n = min(MAX_BATCH, episodes - start)
         env = env_factory(n)
         try:
+            if tracks is not None:
+                env.set_track(list(tracks[start:start + n]))
             policy = policy_factory(env)
-            results += _run_round(env, policy, seed + 7919 * round_index, record_paths, progress)
+            got = _run_round(env, policy, seed + 7919 * round_index, record_paths, progress)
+            if tracks is not None:
+                for r in got:
+                    r.track_id += start
+            results += got
         finally:
             env.close()
         round_index += 1
@@ -81,8 +96,8 @@ def _run_round(
     speeds: list[list[float]] = [[] for _ in range(n)]
     paths: list[list[list[float]]] = [[] for _ in range(n)]
     out: list[EpisodeResult | None] = [None] * n
-    course_length = env.track_arrays.course_length
-    hover = env.track_arrays.hover
+    course_length = env.track_batch.course_length.copy()  # each env's first (only) episode
+    hover = env.track_batch.hover
     if record_paths:
         for i in range(n):
             paths[i].append(obs[i, 0:3].astype(float).tolist())
@@ -104,7 +119,7 @@ def _run_round(
             out[i] = EpisodeResult(
                 # a hover episode has one "gate": the target, reached when it succeeds
                 gates_passed=int(info["success"][i]) if hover else int(info["gates_passed"][i]),
-                gates_to_pass=int(course_length - info["start_gate"][i]),
+                gates_to_pass=int(course_length[i] - info["start_gate"][i]),
                 success=bool(info["success"][i]),
                 crash_cause=str(info["crash_cause"][i]),
                 lap_time=None if math.isnan(lap) else lap,
@@ -113,6 +128,8 @@ def _run_round(
                 reward=float(reward_sum[i]),
                 start_gate=int(info["start_gate"][i]),
                 path=paths[i],
+                track_id=int(info["track_id"][i]) if "track_id" in info else 0,
+                track_level=int(info["track_level"][i]) if "track_level" in info else 0,
             )
             if progress is not None:
                 progress(1)

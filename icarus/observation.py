@@ -68,14 +68,17 @@ def build_observation(
     angular_velocity: np.ndarray,
     specific_force_body: np.ndarray,
     gyro_body: np.ndarray,
-    lookahead_centers: np.ndarray,
+    lookahead_offsets: np.ndarray,
+    velocity_world: np.ndarray,
     course_progress: np.ndarray,
     time_fraction: np.ndarray,
     target_gate_fraction: np.ndarray,
 ) -> np.ndarray:
     """Fill ``out`` (N, 39) float32 in place and return it.
 
-    ``lookahead_centers`` is (N, 3, 3): the centres of the next three gates.
+    ``lookahead_offsets`` is (N, 3, 3): the next three gate centres minus the drone's
+    position, world frame. ``position``, ``velocity`` and ``rpy`` go into their slots as
+    given (world values, or the gate-frame view of ``gate_frame_view``).
     """
     L = OBS_LAYOUT
     out[:, L["position"]] = position
@@ -84,8 +87,8 @@ def build_observation(
     out[:, L["angular_velocity"]] = angular_velocity
     out[:, L["imu_specific_force"]] = specific_force_body
     out[:, L["imu_gyro"]] = gyro_body
-    rel_pos = world_to_body(rotmat, lookahead_centers - position[:, None, :])  # (N, 3, 3)
-    rel_vel = world_to_body(rotmat, -velocity)
+    rel_pos = world_to_body(rotmat, lookahead_offsets)  # (N, 3, 3)
+    rel_vel = world_to_body(rotmat, -velocity_world)
     for k in range(LOOKAHEAD_GATES):
         out[:, L[f"gate{k}_rel_position"]] = rel_pos[:, k]
         out[:, L[f"gate{k}_rel_velocity"]] = rel_vel
@@ -93,3 +96,31 @@ def build_observation(
     out[:, 37] = time_fraction
     out[:, 38] = target_gate_fraction
     return out
+
+
+def gate_frame_view(
+    position: np.ndarray, velocity: np.ndarray, rpy: np.ndarray, origin: np.ndarray,
+    heading: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Position, velocity and attitude in a level frame at ``origin`` turned by ``heading``
+    (the last passed gate, for the ``gate_frame`` observation).
+
+    x, y of the position are relative to the origin along the frame's axes; z stays the
+    altitude above the ground, which is an obstacle wherever the track stands. Velocity is
+    rotated into the frame; roll and pitch are unchanged (gravity is the same everywhere),
+    yaw is relative to the heading, wrapped to (-pi, pi]. Moving the whole world in the
+    horizontal plane and turning it about the vertical leaves all three unchanged.
+    """
+    c, s = np.cos(heading), np.sin(heading)
+    d = position - origin
+    local = np.empty_like(position)
+    local[:, 0] = c * d[:, 0] + s * d[:, 1]
+    local[:, 1] = -s * d[:, 0] + c * d[:, 1]
+    local[:, 2] = position[:, 2]
+    vel = np.empty_like(velocity)
+    vel[:, 0] = c * velocity[:, 0] + s * velocity[:, 1]
+    vel[:, 1] = -s * velocity[:, 0] + c * velocity[:, 1]
+    vel[:, 2] = velocity[:, 2]
+    att = rpy.copy()
+    att[:, 2] = np.pi - np.mod(np.pi - (rpy[:, 2] - heading), 2 * np.pi)
+    return local, vel, att

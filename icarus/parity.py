@@ -26,7 +26,7 @@ import numpy as np
 from .control import command_to_action
 from .errors import IcarusUserError
 from .state import GRAVITY, DroneState
-from .track import Gate, Track
+from .tracks import Gate, Track
 
 #: Tolerances of the MuJoCo/PyBullet comparison (racer preset, 500 Hz physics,
 #: 50 Hz control), as (time s, bound) pairs checked by ``ParityResult.within``.

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from matplotlib.colors import Normalize
 
     from .evaluation import EpisodeResult
-    from .track import Track
+    from .tracks import Track
 
 DEFAULT_DT = 1.0 / 50.0  # s between recorded positions (the default control rate)
 GATE_COLOR = "#444444"

@@ -49,7 +49,7 @@ from .dynamics.rate import gyroscopic_torque
 from .errors import IcarusUserError
 from .observation import OBS_LAYOUT
 from .state import GRAVITY, euler_to_quat, quat_to_rotmat
-from .track import Gate, Track
+from .tracks import Gate, Track
 
 #: A large, empty arena: the excitation flies tens of metres at up to ~15 m/s.
 SYSID_TRACK = Track(

@@ -32,15 +32,18 @@ from icarus.observation import OBS_DIM, OBS_LAYOUT
 FORMAT_VERSION = 1
 
 
-def interface_meta(drone: str | dict | DroneParams, control_hz: int) -> dict[str, Any]:
+def interface_meta(drone: str | dict | DroneParams, control_hz: int,
+                   observation: str = "race39") -> dict[str, Any]:
     """What a pilot file promises about its inputs and outputs (``drone``: a preset name, a
-    drone file, or the drone's fields as a run's config.toml carries them)."""
+    drone file, or the drone's fields as a run's config.toml carries them; ``observation``:
+    the env's observation layout, ``[env] observation``)."""
     params = resolve_drone(drone)
     return {
         "format_version": FORMAT_VERSION,
         "obs_dim": OBS_DIM,
         "action_dim": 4,
         "obs_layout": {name: [s.start, s.stop] for name, s in OBS_LAYOUT.items()},
+        "observation": observation,
         "action_mapping": {
             "thrust": f"(a0 + 1) / 2 * {params.max_collective_accel:.6g} m/s^2 (mass-normalized)",
             "body_rates": f"a[1:] * {list(params.max_body_rate)} rad/s (FLU roll, pitch, yaw)",
@@ -79,6 +82,7 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
             raise IcarusUserError(f"{config}: not valid TOML: {exc}") from None
         env, train = data.get("env", {}), data.get("train", {})
         meta = {"drone": env.get("drone", "racer"), "control_hz": env.get("control_hz", 50),
+                "observation": env.get("observation", "race39"),
                 "backend": train.get("backend"), "track": train.get("track"),
                 "seed": train.get("seed")}
         if train.get("normalize_obs", True) and not stats.is_file():
@@ -95,7 +99,8 @@ def export_weights(run: Path, out: Path, drone: str | dict = "racer",
                    control_hz: int = 50) -> Path:
     """Write the weights-only ``.npz`` pilot of ``run``."""
     model, stats, meta = _run_files(run)
-    meta = {**meta, **interface_meta(meta.get("drone", drone), meta.get("control_hz", control_hz))}
+    meta = {**meta, **interface_meta(meta.get("drone", drone), meta.get("control_hz", control_hz),
+                                     meta.get("observation", "race39"))}
     return export_pilot(model, stats, out, meta=meta)
 
 

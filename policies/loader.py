@@ -13,7 +13,7 @@ from .scripted import ScriptedPilot
 
 
 def _scripted(env: DroneRacingEnv) -> ScriptedPilot:
-    return ScriptedPilot(env.drone, hover=env.track_arrays.hover)
+    return ScriptedPilot(env.drone, hover=env.track_batch.hover)
 
 
 PILOTS_DIR = Path(__file__).parent / "pretrained"
@@ -170,6 +170,10 @@ def pilot_differences(meta: dict[str, Any], env: DroneRacingEnv) -> list[str]:
     hz = meta.get("control_hz")
     if hz is not None and int(hz) != env.config.control_hz:
         out.append(f"control rate {hz} Hz vs {env.config.control_hz} Hz")
+    observation = meta.get("observation", "race39")
+    if observation != env.config.observation:
+        out.append(f"observation {observation!r} vs {env.config.observation!r} (set [env] "
+                   f"observation = {observation!r})")
     layout = meta.get("obs_layout")
     if layout is not None:
         from icarus.observation import OBS_LAYOUT

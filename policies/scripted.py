@@ -42,6 +42,10 @@ class ScriptedPilotConfig(BaseModel):
     slowdown: float = Field(
         1.5, ge=0, description="Speed cut per unit of (line offset / distance to the gate)."
     )
+    bend_distance: float = Field(
+        5.0, gt=0, description="Within this distance of a gate the line bends fully towards "
+        "the next gate (the bisector), beyond twice it not at all, m.")
+    floor: float = Field(1.0, ge=0, description="Altitude the pilot climbs back to, m.")
     min_speed_fraction: float = Field(0.3, gt=0, le=1, description="Floor of the speed cut.")
     attitude_gain: float = Field(9.0, gt=0, description="Attitude loop, 1/s.")
     max_tilt: float = Field(0.8, gt=0, lt=1.5, description="Tilt limit, rad.")
@@ -83,7 +87,11 @@ class ScriptedPilot:
         else:
             onward = gate1 - gate0
             last = np.linalg.norm(onward, axis=1) < 1e-3
-            direction = _unit(_unit(to_gate) + np.where(last[:, None], 0.0, _unit(onward)))
+            # The onward leg bends the line only near the gate: far off, a line extended back
+            # from the gate along a steep onward leg can run below the ground.
+            dist = np.linalg.norm(to_gate, axis=1, keepdims=True)
+            bend = np.where(last[:, None], 0.0, np.clip(2.0 - dist / c.bend_distance, 0.0, 1.0))
+            direction = _unit(_unit(to_gate) + bend * _unit(onward))
             along = np.einsum("nk,nk->n", to_gate, direction)
             offset = to_gate - along[:, None] * direction  # from the drone to the line
             # Slow down while the line is still far off relative to the distance left.
@@ -91,6 +99,8 @@ class ScriptedPilot:
             speed = c.cruise_speed * np.clip(1.0 - c.slowdown * miss, c.min_speed_fraction, 1.0)
             v_des = speed[:, None] * direction + c.line_gain * offset
             heading = direction
+            low = pos[:, 2] < c.floor + 0.5  # never dive through the floor (the ground)
+            v_des[low, 2] = np.maximum(v_des[low, 2], 2.0 * (c.floor + 0.5 - pos[low, 2]))
         speed = np.linalg.norm(v_des, axis=1, keepdims=True)
         v_des = v_des * np.minimum(1.0, c.max_speed / np.maximum(speed, 1e-9))
 

@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from icarus.env import DroneRacingEnv
 from icarus.reward import COMPONENTS
-from icarus.track import Track
+from icarus.tracks import Track
 
 
 class RaceVecEnv(VecEnv):
@@ -49,8 +49,12 @@ class RaceVecEnv(VecEnv):
         self.env.set_track(track)
 
     def track_name(self) -> str:
-        """Name of the track being flown."""
-        return self.env.track.name
+        """Name of the track being flown (or of the track source: 'generated (...)')."""
+        return self.env.track_source.name
+
+    def set_level_weights(self, weights: list[float]) -> None:
+        """Difficulty-level probabilities of a generated-track source (the track curriculum)."""
+        self.env.track_source.set_level_weights(weights)
 
     # --- VecEnv -------------------------------------------------------------------------
 
@@ -99,6 +103,9 @@ class RaceVecEnv(VecEnv):
                         name: float(acc[i]) for name, acc in self._components.items()
                     },
                 }
+                if "track_id" in info:  # a track per env: which one, at which level
+                    infos[i]["track_id"] = int(info["track_id"][i])
+                    infos[i]["track_level"] = int(info["track_level"][i])
                 if "randomization" in info:  # the finished episode's drone and sensor draws
                     infos[i]["randomization"] = {
                         name: value[i].tolist() for name, value in info["randomization"].items()

@@ -7,7 +7,7 @@ import pytest
 
 import icarus
 from icarus.observation import OBS_DESCRIPTION, OBS_DIM, OBS_LAYOUT
-from icarus.track import Gate, Track
+from icarus.tracks import Gate, Track
 
 L = OBS_LAYOUT
 

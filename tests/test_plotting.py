@@ -14,7 +14,7 @@ from icarus.errors import IcarusUserError
 from icarus.evaluation import EpisodeResult, evaluate, summarize
 from icarus.plotting import animate_episode, plot_laps, plot_learning_curves, read_scalars
 from icarus.policies.loader import load_policy
-from icarus.track import get_track
+from icarus.tracks import get_track
 
 runner = CliRunner()
 

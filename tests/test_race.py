@@ -15,13 +15,14 @@ from icarus.race import (
     gate_events,
     lookahead_gates,
 )
-from icarus.track import Gate, Track
+from icarus.tracks import Gate, Track, TrackBatch
 
 
-def arrays(*gates: Gate, laps: int = 1):
+def arrays(*gates: Gate, laps: int = 1, n: int = 1) -> TrackBatch:
+    """The track of ``gates`` for ``n`` envs."""
     track = Track(gates=list(gates), start_position=(0, 0, 1.5), arena_min=(-20, -20, 0),
                   arena_max=(20, 20, 8), laps=laps)
-    return track.arrays()
+    return TrackBatch.from_tracks([track] * n)
 
 
 GATE = Gate(position=(5.0, 0.0, 1.5), yaw=0.0, size=1.0, frame_width=0.1)
@@ -94,7 +95,7 @@ def test_rotated_gate_uses_its_normal():
 
 
 def test_vectorized_over_envs():
-    ta = arrays(GATE)
+    ta = arrays(GATE, n=4)
     prev = np.array([[4.9, 0, 1.5], [4.9, 0.55, 1.5], [4.9, 2, 1.5], [5.1, 0, 1.5]])
     new = prev + np.array([0.2, 0, 0])
     new[3] = [4.9, 0, 1.5]
@@ -104,7 +105,7 @@ def test_vectorized_over_envs():
 
 
 def test_crash_causes():
-    ta = arrays(GATE)
+    ta = arrays(GATE, n=5)
     pos = np.array([[0, 0, 1.5], [0, 0, 0.05], [25, 0, 1.5], [0, 0, 1.5], [0, 0, 1.5]], float)
     finite = np.array([True, True, True, True, False])
     frame = np.array([False, False, False, True, False])
@@ -114,9 +115,9 @@ def test_crash_causes():
 
 def test_lookahead_repeats_last_gate_and_wraps_laps():
     gates = [Gate(position=(5.0 * (i + 1), 0, 1.5)) for i in range(3)]
-    single = arrays(*gates)
-    assert lookahead_gates(np.array([0, 1, 2, 3]), single, 3).tolist() == [
-        [0, 1, 2], [1, 2, 2], [2, 2, 2], [2, 2, 2]]
-    lapped = arrays(*gates, laps=2)
-    assert lookahead_gates(np.array([1, 2, 5]), lapped, 3).tolist() == [
-        [1, 2, 0], [2, 0, 1], [2, 2, 2]]
+    single = arrays(*gates, n=4)
+    assert lookahead_gates(np.array([0, 1, 2, 3]), single.course_length, single.num_gates,
+                           3).tolist() == [[0, 1, 2], [1, 2, 2], [2, 2, 2], [2, 2, 2]]
+    lapped = arrays(*gates, laps=2, n=3)
+    assert lookahead_gates(np.array([1, 2, 5]), lapped.course_length, lapped.num_gates,
+                           3).tolist() == [[1, 2, 0], [2, 0, 1], [2, 2, 2]]

@@ -6,7 +6,7 @@ import pytest
 import icarus
 from icarus.policies.scripted import ScriptedPilot
 from icarus.reward import COMPONENTS, RewardConfig, RewardShaper, RunningStd
-from icarus.track import Gate, Track
+from icarus.tracks import Gate, Track
 
 ONE_GATE = Track(name="one", gates=[Gate(position=(4.0, 0.0, 1.5))], start_position=(0, 0, 1.5),
                  arena_min=(-5, -5, 0), arena_max=(8, 5, 4))
@@ -86,7 +86,7 @@ def test_progress_of_every_step_is_the_potential_difference_rebased_at_passages(
     env = quiet("straight-3")
     pilot = ScriptedPilot(env.drone)
     obs, _ = env.reset(seed=0)
-    centers = env.track_arrays.centers
+    centers = env.track_batch.centers[0]
     before = env.physics_state().position[0].copy()
     target = 0
     checked, passages = 0, 0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from icarus.errors import IcarusUserError
-from icarus.track import get_track, load_track_file
+from icarus.tracks import TrackBatch, get_track, load_track_file
 
 GOOD = """
 name = "mine"
@@ -29,8 +29,8 @@ size = 1.2
 def test_builtin_tracks_are_valid(name):
     track = get_track(name)
     assert track.num_gates >= 1
-    ta = track.arrays()
-    assert np.allclose(np.linalg.norm(ta.normals, axis=1), 1.0)
+    ta = TrackBatch.from_tracks([track])
+    assert np.allclose(np.linalg.norm(ta.normals[0], axis=1), 1.0)
 
 
 def test_generated_families_take_the_gate_count():
@@ -126,7 +126,7 @@ AWKWARD = ['Bob\'s "track"', "back\\slash [x] = {y}", "tab\tand\nnewline", "Ã¼nÃ
 
 
 def _every_builtin_and_generated_track() -> list[str]:
-    from icarus.track import _FAMILIES, _FIXED
+    from icarus.tracks.builtin import _FAMILIES, _FIXED
 
     names = [f"{family}-{n}" for family in _FAMILIES for n in (3, 7)]
     return names + list(_FIXED) + [f"random-{n}-seed{s}" for n, s in ((4, 1), (9, 12))]

@@ -180,7 +180,7 @@ def test_vec_env_adapter_infos() -> None:
 
 @pytest.mark.parametrize("name", ["hover", "straight3", "circle8", "curriculum"])
 def test_recipe_configs_validate(name: str, monkeypatch) -> None:
-    from icarus.track import get_track
+    from icarus.tracks import get_track
 
     root = Path(__file__).resolve().parents[1]
     monkeypatch.chdir(root)  # track paths in configs/ are relative to the repository root
@@ -195,7 +195,7 @@ def test_recipe_configs_validate(name: str, monkeypatch) -> None:
 
 
 def test_train_and_resume_on_a_track_file(tmp_path: Path) -> None:
-    from icarus.track import get_track
+    from icarus.tracks import get_track
 
     track = tmp_path / "my-track.toml"
     track.write_text(get_track("straight-3").model_copy(update={"name": "mine"}).to_toml())

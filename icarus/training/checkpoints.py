@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..config import RunConfig
+from ..config import GENERATED, RunConfig
 from ..drone import resolve_drone
 from ..errors import IcarusUserError
 
@@ -33,6 +33,7 @@ class Run:
     model: Any = None
     venv: Any = None
     curriculum: Any = None
+    track_levels: Any = None  # the learning-progress level sampler of generated tracks
     wall_time: float = 0.0  # s spent in learn(), over all sessions of the run
     history: list[dict[str, Any]] = field(default_factory=list)
 
@@ -61,6 +62,7 @@ class Run:
                                            if getattr(self, "_learn_t0", None) else 0.0),
             "track": self.track_spec(),
             "curriculum": self.curriculum.state_dict() if self.curriculum else None,
+            "track_levels": self.track_levels.state_dict() if self.track_levels else None,
         }
 
     def _write(self, folder: Path, reason: str) -> None:
@@ -110,6 +112,9 @@ class Run:
             "drone": c.env.drone_name,
             "drone_params": resolve_drone(c.env.drone).to_dict(),
             "control_hz": c.env.control_hz,
+            "observation": c.env.observation,
+            **({"track_seeds": list(c.tracks.seeds), "generator": c.tracks.generator.model_dump()}
+               if c.train.track == GENERATED else {}),
         }
 
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from ..config import RunConfig
+from ..config import GENERATED, RunConfig
 from ..errors import IcarusUserError
 from .callbacks import CheckpointCallback, ProgressCallback, RaceMetricsCallback
 from .checkpoints import Run
@@ -29,13 +29,16 @@ def _make_venv(config: RunConfig, track: str):
     from ..policies.vecenv import RaceVecEnv
 
     t = config.train
-    env = make_env(t.backend, track, num_envs=t.num_envs, seed=t.seed, config=config.env)
+    env = make_env(t.backend, config.track_source(track), num_envs=t.num_envs, seed=t.seed,
+                   config=config.env)
     return RaceVecEnv(env)
 
 
 def _check_recipe(config: RunConfig, track: str) -> None:
-    from ..track import get_track
+    from ..tracks import get_track
 
+    if track == GENERATED:
+        return
     if get_track(track).task == "hover" and config.env.reward.alive <= 0:
         raise IcarusUserError(
             f"track {track!r} is a hover task: hovering earns no progress, so with "
@@ -118,6 +121,14 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     chain: list[BaseCallback] = [metrics]
     if curriculum is not None:
         chain.append(curriculum)
+    if track == GENERATED and config.tracks.sampling == "learning_progress":
+        from ..curriculum.tracks import LearningProgressCallback
+
+        lp = LearningProgressCallback(config.tracks.levels)
+        if state.get("track_levels"):
+            lp.load_state_dict(state["track_levels"])
+        run.track_levels = lp
+        chain.append(lp)
     chain.append(CheckpointCallback(run))
     if not quiet:
         chain.append(ProgressCallback(t.steps, metrics, curriculum))
@@ -165,11 +176,19 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     c = run.config
     track = run.track_spec()
     pilot_path = run.out / "pilot.npz"
+    if track == GENERATED:  # held out: the generator's tracks past the training range
+        from ..tracks.generator import held_out_tracks
+
+        flown: list | None = held_out_tracks(c.tracks.generator, c.tracks.seeds, episodes)
+        track_name = flown[0]
+    else:
+        flown, track_name = None, track
     results = evaluate(
-        lambda n: make_env(c.train.backend, track, num_envs=n, seed=seed, config=c.env),
+        lambda n: make_env(c.train.backend, track_name, num_envs=n, seed=seed, config=c.env),
         lambda env: NumpyPilot(pilot_path),
         episodes=episodes,
         seed=seed,
+        tracks=flown,
     )
     report = summarize(results, {
         "policy": str(pilot_path), "backend": c.train.backend, "track": track, "seed": seed,

@@ -1,173 +1,17 @@
-"""Tracks as data: gates, start pose, arena, laps; built-ins and TOML files.
-
-A gate is a square opening in a vertical frame. Its passage direction is its
-normal ``(cos yaw, sin yaw, 0)``. Built-in tracks are addressed by name
-(``straight-3``, ``circle-8``, ``random-6-seed2`` ...); any other name is read
-as a path to a TOML file (format in docs/tracks.md).
-"""
+"""Built-in tracks by name (``straight-3``, ``circle-8``, ``random-6-seed2``, ``split-s``,
+``gen-seed7`` ...) and ``get_track``, which also reads TOML files."""
 
 from __future__ import annotations
 
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from .errors import IcarusUserError
-
-Vec3 = tuple[float, float, float]
-
-
-def _finite(value: float | tuple) -> float | tuple:
-    values = value if isinstance(value, tuple) else (value,)
-    if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"must be finite, got {value}")
-    return value
-
-
-class Gate(BaseModel):
-    """One gate: centre, heading of its passage direction, opening and frame."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    position: Vec3 = Field(description="Centre of the opening, world frame, m.")
-    yaw: float = Field(default=0.0, description="Passage direction (cos yaw, sin yaw, 0), rad.")
-    size: float = Field(default=1.0, gt=0, le=10, description="Inner opening, square side, m.")
-    frame_width: float = Field(
-        default=0.1, gt=0, le=2, description="Width of the frame band around the opening, m."
-    )
-
-    @field_validator("position", "yaw")
-    @classmethod
-    def _finite_values(cls, value):
-        return _finite(value)
-
-    @property
-    def outer_half(self) -> float:
-        return self.size / 2 + self.frame_width
-
-
-class Track(BaseModel):
-    """An ordered list of gates with a start pose, an arena and a lap count."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    name: str = "custom"
-    description: str = ""
-    task: Literal["race", "hover"] = Field(
-        default="race",
-        description="'race': pass the gates in order. 'hover': reach and hold the single "
-        "gate's centre; its frame is not an obstacle.",
-    )
-    gates: list[Gate] = Field(description="Gates in passage order.")
-    start_position: Vec3 = (0.0, 0.0, 1.0)
-    start_yaw: float = 0.0
-    arena_min: Vec3 = (-10.0, -10.0, 0.0)
-    arena_max: Vec3 = (10.0, 10.0, 6.0)
-    laps: int = Field(default=1, ge=1, le=100)
-
-    @field_validator("start_position", "start_yaw", "arena_min", "arena_max")
-    @classmethod
-    def _finite_values(cls, value):
-        return _finite(value)
-
-    @model_validator(mode="after")
-    def _feasible(self) -> Track:
-        if not self.gates:
-            raise ValueError("gates: a track needs at least one gate; add a [[gates]] table")
-        if self.task == "hover" and len(self.gates) != 1:
-            raise ValueError("gates: a hover track has exactly one gate (the target point)")
-        lo, hi = np.asarray(self.arena_min), np.asarray(self.arena_max)
-        if not (hi > lo).all():
-            raise ValueError("arena_max must exceed arena_min on every axis")
-        if not (lo <= self.start_position).all() or not (self.start_position <= hi).all():
-            raise ValueError(f"start_position {self.start_position} lies outside the arena")
-        for i, gate in enumerate(self.gates):
-            p = np.asarray(gate.position)
-            if p[2] - gate.outer_half <= 0.0:
-                raise ValueError(
-                    f"gates[{i}].position: bottom of the frame is at z = "
-                    f"{p[2] - gate.outer_half:.2f} m, below the ground; raise z above "
-                    f"{gate.outer_half:.2f}"
-                )
-            if not ((p - gate.outer_half >= lo).all() and (p + gate.outer_half <= hi).all()):
-                raise ValueError(
-                    f"gates[{i}].position {gate.position}: the gate does not fit inside the "
-                    f"arena {self.arena_min}..{self.arena_max}; move it or enlarge the arena"
-                )
-        for i in range(len(self.gates)):
-            for j in range(i + 1, len(self.gates)):
-                a, b = self.gates[i], self.gates[j]
-                dist = float(np.linalg.norm(np.subtract(a.position, b.position)))
-                if dist < a.outer_half + b.outer_half:
-                    raise ValueError(
-                        f"gates[{i}] and gates[{j}] overlap (centres {dist:.2f} m apart, need "
-                        f"at least {a.outer_half + b.outer_half:.2f} m); move one of them"
-                    )
-        return self
-
-    @property
-    def num_gates(self) -> int:
-        return len(self.gates)
-
-    @property
-    def course_length(self) -> int:
-        """Gate passages in a complete course (gates x laps)."""
-        return len(self.gates) * self.laps
-
-    def arrays(self) -> TrackArrays:
-        return TrackArrays.from_track(self)
-
-    def to_toml(self) -> str:
-        """The track as TOML that ``load_track_file`` reads back (the one TOML writer)."""
-        from .files import write_toml
-
-        data = self.model_dump(mode="json")
-        data["gates"] = data.pop("gates")  # the [[gates]] array of tables after the scalars
-        return write_toml(data)
-
-
-@dataclass(frozen=True)
-class TrackArrays:
-    """A track as arrays for the vectorized race logic (G gates)."""
-
-    centers: np.ndarray  # (G, 3) m
-    normals: np.ndarray  # (G, 3) passage directions, unit
-    laterals: np.ndarray  # (G, 3) in-plane horizontal axis (normal rotated +90 deg about z)
-    half_size: np.ndarray  # (G,) half of the inner opening, m
-    frame_width: np.ndarray  # (G,) m
-    arena_min: np.ndarray  # (3,)
-    arena_max: np.ndarray  # (3,)
-    course_length: int  # gate passages to complete the course
-    hover: bool
-
-    @classmethod
-    def from_track(cls, track: Track) -> TrackArrays:
-        yaw = np.array([g.yaw for g in track.gates])
-        zeros = np.zeros_like(yaw)
-        return cls(
-            centers=np.array([g.position for g in track.gates], dtype=np.float64),
-            normals=np.stack([np.cos(yaw), np.sin(yaw), zeros], axis=1),
-            laterals=np.stack([-np.sin(yaw), np.cos(yaw), zeros], axis=1),
-            half_size=np.array([g.size / 2 for g in track.gates]),
-            frame_width=np.array([g.frame_width for g in track.gates]),
-            arena_min=np.asarray(track.arena_min, dtype=np.float64),
-            arena_max=np.asarray(track.arena_max, dtype=np.float64),
-            course_length=track.course_length,
-            hover=track.task == "hover",
-        )
-
-    @property
-    def num_gates(self) -> int:
-        return self.centers.shape[0]
-
-
-# --- built-in tracks ---------------------------------------------------------------
+from ..errors import IcarusUserError
+from .model import Gate, Track, load_track_file
 
 GATE_SPACING = 5.0  # m between successive gates on generated tracks
 RACE_ALTITUDE = 1.5  # m
@@ -329,29 +173,37 @@ _FAMILIES: dict[str, tuple[Callable[..., Track], str]] = {
     "random": (random_track, "N gates by a seeded random walk (random-N-seedS)"),
 }
 _FIXED: dict[str, Callable[[], Track]] = {"split-s": split_s, "hover": hover}
+_GENERATED_RE = re.compile(r"^gen-seed(?P<seed>\d+)$")
 _FAMILY_RE = re.compile(r"^(?P<family>[a-z]+)-(?P<n>\d+)(?:-seed(?P<seed>\d+))?$")
 
 
 def builtin_track_names() -> list[str]:
     """Names to show users; families with their gate count as N."""
-    return [f"{family}-N" for family in _FAMILIES] + list(_FIXED)
+    return [f"{family}-N" for family in _FAMILIES] + list(_FIXED) + ["gen-seedS"]
 
 
 def builtin_track_help() -> dict[str, str]:
     out = {f"{family}-N": text for family, (_, text) in _FAMILIES.items()}
     out.update({name: (fn.__doc__ or "").split("\n")[0] for name, fn in _FIXED.items()})
+    out["gen-seedS"] = ("the procedural generator's track of seed S at its default difficulty "
+                        "(3-20 gates, turns, climbs, split-S, leaning gates; docs/tracks.md)")
     return out
 
 
 def get_track(name_or_path: str | Path | Track) -> Track:
     """A built-in track by name, or a track read from a TOML file."""
-    from .errors import did_you_mean
+    from ..errors import did_you_mean
 
     if isinstance(name_or_path, Track):
         return name_or_path
     name = str(name_or_path)
     if name in _FIXED:
         return _FIXED[name]()
+    generated = _GENERATED_RE.match(name)
+    if generated:
+        from .generator import generate
+
+        return generate(seed=int(generated["seed"]))[0]
     match = _FAMILY_RE.match(name)
     if match and match["family"] in _FAMILIES:
         n = int(match["n"])
@@ -376,9 +228,3 @@ def get_track(name_or_path: str | Path | Track) -> Track:
         f"{', '.join(builtin_track_names())} (N = gate count){hint}"
     )
 
-
-def load_track_file(path: Path) -> Track:
-    """Read and validate a TOML track; errors name the file, the field and the fix."""
-    from .files import load_toml_model
-
-    return load_toml_model(path, Track, "track", "; see docs/tracks.md for the format")

@@ -1,0 +1,105 @@
+"""The procedural generator: seeded, within its parameters, every track valid and feasible."""
+
+import math
+
+import numpy as np
+import pytest
+
+from icarus.config import load_run_config
+from icarus.errors import IcarusUserError
+from icarus.tracks import Track, get_track
+from icarus.tracks.generator import (
+    GenerationStats,
+    GeneratorConfig,
+    _approach_clear,
+    _feasibility_limits,
+    _feasible,
+    _line_flies,
+    generate,
+    generated_tracks,
+    seed_overlap,
+    track_features,
+)
+
+
+def test_a_seed_always_gives_the_same_track():
+    assert generate(seed=7)[0] == generate(seed=7)[0]
+    assert generate(seed=7)[0] != generate(seed=8)[0]
+    assert get_track("gen-seed7") == generate(seed=7)[0]
+
+
+@pytest.mark.parametrize("level", [0, 2, 4])
+def test_every_generated_track_passes_every_check(level):
+    config = GeneratorConfig().level(level, 5)
+    limits = _feasibility_limits(config)
+    stats = GenerationStats()
+    tracks = generated_tracks(config, 100, 60, stats)
+    assert stats.tracks == 60 and stats.draws >= 60
+    for t in tracks:
+        Track.model_validate(t.model_dump())  # the TOML validation
+        assert config.gates[0] <= t.num_gates <= config.gates[1]
+        assert _approach_clear(t, config.approach) and _line_flies(t)
+        assert _feasible(t, limits, config.min_speed)
+        g0 = t.gates[0]
+        assert (np.subtract(t.start_position, g0.position) @ g0.normal) <= -config.start_clearance
+        for g in t.gates:
+            assert config.gate_size[0] <= g.size <= config.gate_size[1]
+            assert abs(g.roll) <= math.radians(config.max_lean_deg) + 1e-9
+        f = track_features(t)
+        assert f["climb_m"] <= config.max_climb + config.start_altitude[1]
+        assert f["max_turn_deg"] <= config.max_turn_deg + 1e-6 or f["split_s"] > 0
+        lo, hi = np.array(t.arena_min), np.array(t.arena_max)
+        assert (hi[:2] - lo[:2] == config.arena).all()
+
+
+def test_the_default_difficulty_has_what_the_issue_lists():
+    """Over 300 tracks: 3-20 gates, sharp turns, climbs, split-S, leaning and small gates,
+    headings and places all over the arena."""
+    tracks = generated_tracks(None, 0, 300)
+    feats = [track_features(t) for t in tracks]
+    gates = [t.num_gates for t in tracks]
+    assert min(gates) == 3 and max(gates) == 20
+    assert max(f["max_turn_deg"] for f in feats) > 80
+    assert max(f["climb_m"] for f in feats) > 8
+    assert sum(f["split_s"] > 0 for f in feats) > 30
+    assert max(f["max_lean_deg"] for f in feats) > 25
+    assert min(f["min_gate_size_m"] for f in feats) < 0.85
+    starts = np.array([t.start_position[:2] for t in tracks])
+    assert starts.min() < -30 and starts.max() > 30
+    yaws = np.mod([t.start_yaw for t in tracks], 2 * math.pi)
+    assert np.histogram(yaws, bins=4, range=(0, 2 * math.pi))[0].min() > 40
+
+
+def test_level_zero_is_gentle():
+    easy = generated_tracks(GeneratorConfig().level(0, 5), 0, 50)
+    feats = [track_features(t) for t in easy]
+    assert max(t.num_gates for t in easy) <= 5
+    assert max(f["max_turn_deg"] for f in feats) <= 30 + 1e-6
+    assert all(f["split_s"] == 0 and f["max_lean_deg"] == 0 for f in feats)
+
+
+def test_feasibility_follows_the_drone():
+    """A weak drone rejects more draws for infeasible turns than the racer."""
+    strong, weak = GenerationStats(), GenerationStats()
+    generated_tracks(GeneratorConfig(), 0, 40, strong)
+    generated_tracks(GeneratorConfig(drone="crazyflie", min_speed=6.0), 0, 40, weak)
+    assert weak.rejected["feasible"] > strong.rejected["feasible"]
+
+
+def test_bad_generator_settings_are_one_line_errors(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text('[train]\ntrack = "generated"\n[tracks.generator]\ngates = [12, 4]\n')
+    with pytest.raises(IcarusUserError, match=r"gates.*low <= high.*\[12, 4\]"):
+        load_run_config(path)
+    path.write_text('[tracks]\nseeds = [5, 5]\n')
+    with pytest.raises(IcarusUserError, match=r"seeds"):
+        load_run_config(path)
+    path.write_text('[train]\ntrack = "generated"\n[curriculum]\nenabled = true\n')
+    with pytest.raises(IcarusUserError, match="do not combine"):
+        load_run_config(path)
+
+
+def test_seed_overlap_is_named():
+    assert seed_overlap((1_000_000, 1_001_000), (0, 20_000)) is None
+    assert "overlap" in seed_overlap((19_990, 20_990), (0, 20_000))
+    assert "10 shared" in seed_overlap((19_990, 20_990), (0, 20_000))
