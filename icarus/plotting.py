@@ -68,13 +68,6 @@ def _check_image_path(path: Path, suffixes: Sequence[str], what: str) -> Path:
 # --- geometry -------------------------------------------------------------------------
 
 
-def _gate_axes(yaw: float) -> tuple[np.ndarray, np.ndarray]:
-    """Normal (passage direction) and lateral axis of a gate, both horizontal, unit."""
-    normal = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    lateral = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
-    return normal, lateral
-
-
 def _paths(results: Sequence[EpisodeResult]) -> list[np.ndarray]:
     return [np.asarray(r.path, dtype=np.float64).reshape(-1, 3) for r in results]
 
@@ -121,56 +114,48 @@ def _draw_hover_target(ax: Axes, track: Track, axes_ij: tuple[int, int]) -> bool
     return True
 
 
+def _draw_gate(ax: Axes, gate, view: tuple[int, int]) -> None:
+    """A gate projected onto the view's plane: the frame (outer square) and the opening,
+    as the corners of its own, possibly leaning, axes fall. Seen edge-on, both are lines."""
+    from matplotlib.patches import Polygon
+
+    i, j = view
+    outer = gate.corners(gate.outer_half)[:, [i, j]]
+    inner = gate.corners()[:, [i, j]]
+    ax.add_patch(Polygon(outer, closed=True, facecolor=GATE_COLOR, edgecolor=GATE_COLOR,
+                         lw=3.0, alpha=0.75, zorder=3, joinstyle="miter"))
+    ax.add_patch(Polygon(inner, closed=True, facecolor="white", edgecolor=OPENING_COLOR,
+                         lw=1.2, zorder=3))
+    normal = gate.normal[[i, j]]
+    if np.linalg.norm(normal) > 0.2:
+        c = np.asarray(gate.position)[[i, j]]
+        tip = c + (0.35 + 0.35 * gate.size) * normal
+        ax.annotate("", xy=(tip[0], tip[1]), xytext=(c[0], c[1]),
+                    arrowprops={"arrowstyle": "->", "color": GATE_COLOR, "lw": 1.0}, zorder=4)
+
+
 def _draw_gates_top(ax: Axes, track: Track, label: bool = True) -> None:
-    """Each gate as seen from above: its opening, its frame band, an arrow along its normal."""
+    """Each gate as seen from above: frame, opening, an arrow along its normal."""
     if _draw_hover_target(ax, track, (0, 1)):
         return
     for i, g in enumerate(track.gates):
-        c = np.asarray(g.position)
-        normal, lateral = _gate_axes(g.yaw)
-        h, outer = g.size / 2, g.outer_half
-        a, b = c - h * lateral, c + h * lateral
-        ax.plot([a[0], b[0]], [a[1], b[1]], color=OPENING_COLOR, lw=1.5, alpha=0.6,
-                solid_capstyle="butt", zorder=3)
-        for sign in (-1.0, 1.0):
-            p0, p1 = c + sign * h * lateral, c + sign * outer * lateral
-            ax.plot([p0[0], p1[0]], [p0[1], p1[1]], color=GATE_COLOR, lw=4.0,
-                    solid_capstyle="butt", zorder=3)
-        arrow = 0.35 + 0.35 * g.size
-        ax.annotate("", xy=(c[0] + arrow * normal[0], c[1] + arrow * normal[1]),
-                    xytext=(c[0], c[1]),
-                    arrowprops={"arrowstyle": "->", "color": GATE_COLOR, "lw": 1.0}, zorder=3)
+        _draw_gate(ax, g, (0, 1))
         if label:
-            off = c - (outer + 0.35) * lateral
+            off = np.asarray(g.position) - (g.outer_half + 0.35) * g.axes[1]
             ax.text(off[0], off[1], str(i), fontsize=7, color=GATE_COLOR, ha="center",
                     va="center", zorder=4)
 
 
 def _draw_gates_side(ax: Axes, track: Track, label: bool = True) -> None:
     """Each gate projected onto the x-z plane: the frame band and the opening inside it."""
-    from matplotlib.patches import Rectangle
-
     if _draw_hover_target(ax, track, (0, 2)):
         return
     for g in track.gates:
-        c = np.asarray(g.position)
-        normal, lateral = _gate_axes(g.yaw)
-        h, outer = g.size / 2, g.outer_half
-        wx = abs(lateral[0])  # how much of the gate's width the x-z view shows
-        ax.add_patch(Rectangle((c[0] - outer * wx, c[2] - outer), 2 * outer * wx, 2 * outer,
-                               facecolor=GATE_COLOR, edgecolor=GATE_COLOR, lw=1.0, alpha=0.75,
-                               zorder=3))
-        ax.add_patch(Rectangle((c[0] - h * wx, c[2] - h), 2 * h * wx, 2 * h,
-                               facecolor="white", edgecolor=OPENING_COLOR, lw=1.0, zorder=3))
-        if abs(normal[0]) > 0.2:
-            arrow = (0.35 + 0.35 * g.size) * np.sign(normal[0])
-            ax.annotate("", xy=(c[0] + arrow, c[2]), xytext=(c[0], c[2]),
-                        arrowprops={"arrowstyle": "->", "color": GATE_COLOR, "lw": 1.0},
-                        zorder=4)
+        _draw_gate(ax, g, (0, 2))
     if label:  # gates that project onto one spot share one label ("2,6")
         spots: dict[tuple[float, float], list[int]] = {}
         for i, g in enumerate(track.gates):
-            key = (round(g.position[0], 1), round(g.position[2] + g.outer_half, 1))
+            key = (round(g.position[0], 1), round(g.position[2] + g.extent()[2], 1))
             spots.setdefault(key, []).append(i)
         for (x, z_top), ids in spots.items():
             ax.text(x, z_top + 0.15, ",".join(map(str, ids)), fontsize=7, color=GATE_COLOR,

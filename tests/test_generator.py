@@ -46,7 +46,7 @@ def test_every_generated_track_passes_every_check(level):
             assert config.gate_size[0] <= g.size <= config.gate_size[1]
             assert abs(g.roll) <= math.radians(config.max_lean_deg) + 1e-9
         f = track_features(t)
-        assert f["climb_m"] <= config.max_climb + config.start_altitude[1]
+        assert f["climb_m"] <= config.max_climb + 1e-9
         assert f["max_turn_deg"] <= config.max_turn_deg + 1e-6 or f["split_s"] > 0
         lo, hi = np.array(t.arena_min), np.array(t.arena_max)
         assert (hi[:2] - lo[:2] == config.arena).all()

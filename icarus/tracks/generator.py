@@ -59,7 +59,8 @@ class GeneratorConfig(BaseModel):
     gates: tuple[int, int] = Field((3, 20), description="Gate count range, inclusive.")
     leg: tuple[float, float] = Field((4.0, 25.0), description="Leg length range, m.")
     max_turn_deg: float = Field(90.0, ge=0, le=150, description="Largest turn between legs.")
-    max_climb: float = Field(11.0, ge=0, le=40, description="Altitude range over a course, m.")
+    max_climb: float = Field(11.0, ge=0, le=40, description="Altitude range of the gate "
+                             "centres and the start over a course, m.")
     max_slope_deg: float = Field(25.0, ge=0, le=60, description="Steepest leg, deg.")
     split_s: float = Field(0.1, ge=0, le=1, description="Chance of a split-S at a gate slot.")
     gate_size: tuple[float, float] = Field((0.8, 1.5), description="Opening side range, m.")
@@ -156,8 +157,9 @@ def _feasibility_limits(config: GeneratorConfig) -> tuple[float, float, float]:
 def _draw_course(config: GeneratorConfig, rng: np.random.Generator):
     """One candidate in the local frame: gate specs, line waypoints, start altitude."""
     n = int(rng.integers(config.gates[0], config.gates[1] + 1))
-    z0 = float(rng.uniform(*config.start_altitude))
-    z_lo, z_hi = config.min_altitude, max(config.min_altitude, z0) + config.max_climb
+    z_lo = config.min_altitude
+    z_hi = z_lo + config.max_climb  # every gate centre and the start within max_climb
+    z0 = float(np.clip(rng.uniform(*config.start_altitude), z_lo, max(z_hi, z_lo)))
     max_turn, max_slope = math.radians(config.max_turn_deg), math.radians(config.max_slope_deg)
     pos, heading = np.array([0.0, 0.0, z0]), 0.0
     gates: list[dict] = []  # position, yaw (None: along the line), split partner flag
@@ -168,9 +170,10 @@ def _draw_course(config: GeneratorConfig, rng: np.random.Generator):
         size = float(rng.uniform(*config.gate_size))
         frame = float(rng.uniform(*config.frame_width))
         direction = np.array([math.cos(heading), math.sin(heading), 0.0])
-        split = (n - len(gates) >= 2 and gates and rng.random() < config.split_s)
+        drop = float(rng.uniform(2.5, 4.0)) + size  # split-S: the upper gate above the lower
+        split = (n - len(gates) >= 2 and gates and rng.random() < config.split_s
+                 and drop <= z_hi - z_lo)
         if split:
-            drop = float(rng.uniform(2.5, 4.0)) + size
             z_top = float(np.clip(pos[2] + rng.uniform(0.0, drop), z_lo + drop, z_hi))
             top = pos + leg * direction
             top[2] = z_top
@@ -218,6 +221,13 @@ def _orient(gates: list[dict], start: np.ndarray) -> list[Gate]:
     return out
 
 
+def is_reversal(a: Gate, b: Gate) -> bool:
+    """A split-S pair: ``b`` stands (about) below or above ``a`` and faces the other way."""
+    apart = np.subtract(a.position, b.position)
+    return (float(np.hypot(apart[0], apart[1])) < 1.0 and abs(apart[2]) > 1.0
+            and float(a.normal @ b.normal) < -0.5)
+
+
 def racing_line(track: Track) -> np.ndarray:
     """(M, 3) waypoints of the racing line: start, each gate centre in order, with a loop
     (out past the upper gate, down, back through the lower) at each reversal."""
@@ -225,7 +235,7 @@ def racing_line(track: Track) -> np.ndarray:
     gates = track.gates
     for i, g in enumerate(gates):
         c = np.asarray(g.position, dtype=np.float64)
-        if i > 0 and float(gates[i - 1].normal @ g.normal) < -0.5:
+        if i > 0 and is_reversal(gates[i - 1], g):
             prev = np.asarray(gates[i - 1].position, dtype=np.float64)
             reach = max(2.0, 0.5 * float(np.linalg.norm(c - prev)))
             pts.append(prev + reach * gates[i - 1].normal)
@@ -297,7 +307,7 @@ def _feasible(track: Track, limits: tuple[float, float, float], v: float) -> boo
             return False
     for i, g in enumerate(track.gates[1:], start=1):
         prev = track.gates[i - 1]
-        if float(prev.normal @ g.normal) < -0.5:  # split-S: a half loop of this radius
+        if is_reversal(prev, g):  # split-S: a half loop of this radius
             radius = 0.5 * abs(prev.position[2] - g.position[2])
             if v * v / radius + GRAVITY > thrust or v / radius > rate:
                 return False
@@ -376,7 +386,7 @@ def track_features(track: Track) -> dict[str, float]:
     turns = np.degrees(np.abs(np.angle(np.exp(1j * np.diff(heading))))).tolist()
     gate_legs = np.linalg.norm(np.diff(np.array(
         [track.start_position] + [g.position for g in track.gates]), axis=0), axis=1)
-    splits = sum(float(a.normal @ b.normal) < -0.5
+    splits = sum(is_reversal(a, b)
                  for a, b in zip(track.gates, track.gates[1:], strict=False))
     turns_no_split = [t for t in turns if t <= 150.0]
     z = [g.position[2] for g in track.gates] + [track.start_position[2]]
