@@ -264,27 +264,46 @@ def eval_cmd(
         bool, typer.Option("--no-randomize", help="Fly the nominal drone: no domain "
                                                   "randomization, whatever the run or config.")
     ] = False,
+    tracks: Annotated[
+        str | None, typer.Option(help="'generated': fly --count generated tracks, one episode "
+                                      "each, track seeds --seed .. --seed + count - 1 "
+                                      "(replaces --track and --episodes).")
+    ] = None,
+    count: Annotated[
+        int, typer.Option(min=1, max=100_000, help="With --tracks: how many tracks.")
+    ] = 1000,
+    allow_seed_overlap: Annotated[
+        bool, typer.Option("--allow-seed-overlap",
+                           help="With --tracks: fly track seeds the pilot trained on.")
+    ] = False,
 ) -> None:
     """Fly a policy for some episodes and report gates, success, crashes and lap times.
 
     A trained run flies with the run's own env config (episode time, drone, rates,
-    start randomization); --config and the flags change it, and the report says which."""
+    start randomization); --config and the flags change it, and the report says which.
+    With --tracks generated it flies many held-out generated tracks and reports what the
+    failed ones share (turns, legs, climbs, leans, gate sizes)."""
     from . import make_env
     from .evaluation import MAX_BATCH, evaluate, summarize, write_report
     from .files import read_toml
-    from .policies.loader import check_policy_spec, load_policy, run_env_table
+    from .policies.loader import check_policy_spec, load_policy, pilot_file_meta, run_env_table
     from .progress import eval_progress
     from .registry import get_backend
     from .tracks import get_track
 
     backend_cls = get_backend(backend)  # fail fast on names, before building anything
-    track_obj = get_track(track)
     check_policy_spec(policy, allow_pickle)
+    many = _many_tracks(tracks, count, seed, policy, allow_seed_overlap, quiet)
+    track_obj = many["tracks"][0] if many else get_track(track)
+    if many:
+        episodes = count
     run_env = run_env_table(policy)
     if drone is None and backend_cls.default_drone and "drone" not in (
             run_env[0] if run_env else {}) and (
             config is None or "drone" not in read_toml(config, "config").get("env", {})):
         drone = backend_cls.default_drone  # a simulator's own airframe, described by its file
+    if run_env is None and pilot_file_meta(policy).get("observation"):
+        run_env = ({"observation": pilot_file_meta(policy)["observation"]}, Path(policy))
     env_config = env_config_from(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,
@@ -316,20 +335,39 @@ def eval_cmd(
             seed=seed,
             record_paths=plot is not None or video is not None,
             progress=bar.episode_done,
+            tracks=many["tracks"] if many else None,
         )
     report = summarize(
         results,
-        {"policy": policy, "backend": backend, "track": track_obj.name, "seed": seed,
+        {"policy": policy, "backend": backend,
+         "track": f"{count} generated tracks" if many else track_obj.name, "seed": seed,
          "drone": env_config.drone_name, "episode_time": env_config.episode_time,
          "env_config": env_source,
          "randomize": env_config.randomize.model_dump(exclude_none=True)},
     )
+    if many:
+        from .evaluation import track_analysis
+        from .tracks.generator import track_features
+
+        report["tracks"] = {k: v for k, v in many.items() if k != "tracks"}
+        report["track_analysis"] = track_analysis(
+            results, [track_features(t) for t in many["tracks"]],
+            [seed + k for k in range(count)])
     if json_out is not None:
         write_report(report, json_out)
     if not quiet:
         print_report(report)
+        if many:
+            print_track_analysis(report)
         if json_out is not None:
             console.print(f"report written to {json_out}")
+    if many and plot is not None:
+        from .plotting import plot_worst_tracks
+
+        plot_worst_tracks(many["tracks"], results, report, plot, dt=1.0 / env_config.control_hz)
+        if not quiet:
+            console.print(f"the worst tracks drawn in {plot}")
+        plot = None
     if plot is not None or video is not None:
         from .plotting import animate_episode, plot_laps
 
@@ -671,6 +709,59 @@ def bench(
         console.print(f"scaling plot written to {plot}")
 
 
+def _many_tracks(tracks: str | None, count: int, seed: int, policy: str,
+                 allow_overlap: bool, quiet: bool) -> dict[str, Any] | None:
+    """The generated tracks of ``eval --tracks generated``: seeds, the pilot's training
+    range (an overlap is refused unless allowed), generator settings and its rejections."""
+    if tracks is None:
+        return None
+    if tracks != "generated":
+        raise IcarusUserError(f"--tracks {tracks!r}: the one value is 'generated'")
+    from .policies.loader import training_tracks
+    from .progress import progress_bar
+    from .tracks.generator import GenerationStats, GeneratorConfig, generated_tracks, seed_overlap
+
+    if seed < 0:
+        raise IcarusUserError(f"--seed {seed}: track seeds start at 0")
+    trained = training_tracks(policy)
+    generator = GeneratorConfig.model_validate(trained[1]) if trained else GeneratorConfig()
+    if trained is not None:
+        overlap = seed_overlap((seed, seed + count), trained[0])
+        if overlap and not allow_overlap:
+            raise IcarusUserError(
+                f"{overlap}: the pilot trained on those tracks; evaluate on held-out seeds "
+                f"(--seed {max(trained[0][1], 1_000_000)}) or pass --allow-seed-overlap")
+    stats = GenerationStats()
+    with progress_bar(count, "generating tracks", disable=quiet) as advance:
+        flown = []
+        for k in range(count):
+            flown += generated_tracks(generator, seed + k, 1, stats)
+            advance(1)
+    return {"tracks": flown, "source": "generated", "seeds": [seed, seed + count],
+            "training_seeds": list(trained[0]) if trained else None,
+            "generator": generator.model_dump(), "generation": stats.as_dict()}
+
+
+def print_track_analysis(report: dict[str, Any]) -> None:
+    """The features failed tracks share, by failure rate per quartile of each feature."""
+    from .evaluation import fmt
+
+    analysis, gen = report["track_analysis"], report["tracks"]["generation"]
+    table = Table(title="failure rate (%) by quartile of each track feature "
+                        f"(generator rejected {100 * gen['rejection_rate']:.0f} % of draws)")
+    for name in ("feature", "failed mean", "completed mean", "Q1", "Q2", "Q3", "Q4"):
+        table.add_column(name, justify="right" if name != "feature" else "left")
+    for key, row in analysis["features"].items():
+        q = row["failure_pct_by_quartile"]
+        table.add_row(key, fmt(row["failed_mean"]), fmt(row["completed_mean"]),
+                      *(fmt(v, ".0f") for v in q))
+    console.print(table)
+    if analysis["worst"]:
+        console.print("worst tracks: " + ", ".join(
+            f"gen-seed{w['track']} ({w['gates_passed']}/{w['gates_to_pass']}, "
+            f"{w['crash_cause']})" for w in analysis["worst"][:5]))
+
+
 def print_report(report: dict[str, Any]) -> None:
     from .evaluation import fmt
 
@@ -686,7 +777,7 @@ def print_report(report: dict[str, Any]) -> None:
     table.add_row("best lap time", fmt(m["best_lap_time"], unit=" s"))
     table.add_row("avg speed at gates", fmt(m["avg_speed_at_gates"], unit=" m/s"))
     table.add_row("avg episode reward", fmt(m["avg_episode_reward"]))
-    for k, pct in enumerate(m["gate_reach_pct"]):
+    for k, pct in enumerate(m["gate_reach_pct"] if "tracks" not in report else []):
         table.add_row(f"  reached gate {k + 1}", fmt(pct, unit=" %"))
     if m["crash_causes"]:
         table.add_row("crash causes", ", ".join(f"{k}: {v}" for k, v in m["crash_causes"].items()))

@@ -188,3 +188,39 @@ def fmt(value: Any, spec: str = ".2f", unit: str = "") -> str:
     if value is None:
         return "-"
     return f"{value:{spec}}{unit}" if isinstance(value, float) else f"{value}{unit}"
+
+
+def track_analysis(results: list[EpisodeResult], features: list[dict[str, float]],
+                   ids: list[int], worst: int = 10) -> dict[str, Any]:
+    """What the failed tracks share, for an evaluation over many tracks (one episode each).
+
+    ``features[k]`` describes the track of ``results[k]`` (``tracks.generator.
+    track_features``), ``ids[k]`` names it (its generator seed). For each feature: its mean
+    over failed and over completed tracks, and the failure rate in each quartile of the
+    feature (``spread``: highest quartile rate minus lowest, in points; the list is sorted
+    by it, so the features failures share come first). ``worst``: the tracks with the
+    smallest share of gates passed."""
+    ok = np.array([r.success for r in results])
+    out: dict[str, Any] = {}
+    for key in features[0]:
+        values = np.array([f[key] for f in features], dtype=np.float64)
+        edges = np.quantile(values, [0.0, 0.25, 0.5, 0.75, 1.0])
+        bins = np.clip(np.searchsorted(edges[1:-1], values, side="right"), 0, 3)
+        rates = [100.0 * float((~ok[bins == b]).mean()) if (bins == b).any() else None
+                 for b in range(4)]
+        present = [r for r in rates if r is not None]
+        out[key] = {
+            "failed_mean": float(values[~ok].mean()) if (~ok).any() else None,
+            "completed_mean": float(values[ok].mean()) if ok.any() else None,
+            "quartile_edges": edges.tolist(),
+            "failure_pct_by_quartile": rates,
+            "spread": (max(present) - min(present)) if present else 0.0,
+        }
+    ranked = dict(sorted(out.items(), key=lambda kv: -kv[1]["spread"]))
+    order = sorted(range(len(results)), key=lambda k: (
+        results[k].success, results[k].gates_passed / max(1, results[k].gates_to_pass)))
+    worst_tracks = [{"track": ids[k], "gates_passed": results[k].gates_passed,
+                     "gates_to_pass": results[k].gates_to_pass,
+                     "crash_cause": results[k].crash_cause} for k in order[:worst]
+                    if not results[k].success]
+    return {"features": ranked, "worst": worst_tracks}

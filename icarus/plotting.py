@@ -5,6 +5,8 @@ Everything renders with matplotlib's Agg backend (no display needed):
 - ``plot_laps``: top-down and side views of a track with every evaluated
   flight path coloured by speed, crashes and missed gates marked, and the
   headline metrics of the report in the title (``icarus eval --plot``).
+- ``plot_worst_tracks``: for an evaluation over many tracks, the tracks a pilot did worst
+  on, each with its flight (``icarus eval --tracks generated --plot``).
 - ``animate_episode``: the same two views of one episode as an animated GIF,
   written with pillow (``icarus eval --video``).
 - ``plot_learning_curves``: a run's TensorBoard scalars as one PNG
@@ -331,6 +333,53 @@ def plot_laps(
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def plot_worst_tracks(tracks: Sequence[Track], results: Sequence[EpisodeResult],
+                      report: dict[str, Any], path: Path, count: int = 6,
+                      dt: float = DEFAULT_DT) -> list[int]:
+    """Top views of the ``count`` tracks the pilot did worst on (smallest share of gates
+    passed), each with its flight coloured by speed and its crash marked; returns their
+    indices. ``results[k]`` flew ``tracks[k]`` (an evaluation over many tracks)."""
+    from matplotlib.colors import Normalize
+
+    path = _check_image_path(path, (".png",), "--plot")
+    plt = _pyplot()
+    order = sorted(range(len(results)), key=lambda k: (
+        results[k].success, results[k].gates_passed / max(1, results[k].gates_to_pass)))
+    chosen = order[:count]
+    cols = min(3, len(chosen))
+    rows = math.ceil(len(chosen) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 4.4 * rows + 0.8), dpi=100,
+                             squeeze=False)
+    paths = _paths([results[k] for k in chosen])
+    top = max((float(_speeds(p, dt).max()) for p in paths if len(p) > 1), default=1.0)
+    norm = Normalize(0.0, max(top, 1e-3))
+    for ax in axes.ravel()[len(chosen):]:
+        ax.axis("off")
+    for ax, k, p in zip(axes.ravel(), chosen, paths, strict=False):
+        track, r = tracks[k], results[k]
+        _draw_gates_top(ax, track)
+        if len(p) > 1:
+            ax.add_collection(_speed_collection(p[:, :2], _speeds(p, dt), norm))
+            if r.crash_cause != "none":
+                ax.plot(p[-1, 0], p[-1, 1], marker="x", ms=9, mew=2.5, ls="none",
+                        color=CRASH_COLORS.get(r.crash_cause, "red"), zorder=5)
+        ax.plot(*track.start_position[:2], marker="^", color="black", ms=7, zorder=5)
+        lo, hi = _view_limits(track, [p])
+        half = 0.5 * float(max(hi[0] - lo[0], hi[1] - lo[1]))  # a square view, equal axes
+        mid = 0.5 * (lo + hi)
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_aspect("equal")
+        ax.set_title(f"{track.name}: {r.gates_passed}/{r.gates_to_pass} gates, "
+                     f"{'done' if r.success else r.crash_cause}", fontsize=9)
+        ax.tick_params(labelsize=7)
+    fig.suptitle(f"worst {len(chosen)} tracks\n{headline(report)}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return chosen
 
 
 def animate_episode(

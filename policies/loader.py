@@ -43,7 +43,8 @@ def shipped_pilots() -> list[dict[str, Any]]:
             meta = json.loads(str(data["meta"]))
         out.append({"name": name, "drone": meta.get("drone"),
                     "track": meta.get("track", meta.get("trained_on")),
-                    "backend": meta.get("backend"), "observation": "race39",
+                    "backend": meta.get("backend"),
+                    "observation": meta.get("observation", "race39"),
                     "control_hz": meta.get("control_hz"),
                     "intended_for": meta.get("intended_for", [meta.get("backend")]),
                     "command": meta.get("command")})
@@ -199,6 +200,44 @@ def _run_config_of(path: Path) -> dict[str, Any] | None:
 
     config = find_run_config(path)
     return None if config is None else read_toml(config, "run config")
+
+
+def pilot_file_meta(spec: str) -> dict[str, Any]:
+    """The metadata of a shipped pilot or a ``.npz`` pilot file (empty for anything else)."""
+    import json
+
+    if spec in SHIPPED_PILOTS:
+        path = PILOTS_DIR / SHIPPED_PILOTS[spec]
+    elif spec in NAMED_POLICIES:
+        return {}
+    else:
+        path = resolve_policy_path(spec)
+    if path.suffix != ".npz":
+        return {}
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(str(data["meta"])) if "meta" in data else {}
+
+
+def training_tracks(spec: str) -> tuple[tuple[int, int], dict[str, Any]] | None:
+    """(seed range, generator settings) of the generated tracks the pilot ``spec`` trained
+    on, from its run's config.toml or its pilot file; None if it trained on no generated
+    tracks (or its files do not say)."""
+    if spec in NAMED_POLICIES and spec not in SHIPPED_PILOTS:
+        return None
+    config = None if spec in SHIPPED_PILOTS else find_run_config(Path(spec))
+    if config is not None:
+        from icarus.config import GENERATED, TracksConfig
+        from icarus.files import read_toml
+
+        data = read_toml(config, "run config")
+        if data.get("train", {}).get("track") != GENERATED:
+            return None
+        tracks = TracksConfig.model_validate(data.get("tracks", {}))
+        return tuple(tracks.seeds), tracks.generator.model_dump()
+    meta = pilot_file_meta(spec)
+    if "track_seeds" in meta:
+        return tuple(meta["track_seeds"]), dict(meta.get("generator") or {})
+    return None
 
 
 def run_env_table(spec: str) -> tuple[dict[str, Any], Path] | None:

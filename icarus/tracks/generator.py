@@ -48,6 +48,7 @@ REASONS = ("arena", "model", "start", "approach", "line", "feasible")
 MAX_ATTEMPTS = 1000
 FEASIBILITY_MARGIN = 0.7  # of the acceleration and rate the drone has
 ARENA_MARGIN = 8.0  # m between the course (gates, start) and the arena walls
+CEILING_MARGIN = 8.0  # m between the highest gate centre and the arena ceiling (room to loop)
 
 
 class GeneratorConfig(BaseModel):
@@ -338,7 +339,7 @@ def generate(config: GeneratorConfig | None = None, seed: int = 0, name: str | N
             continue
         shift = np.array([rng.uniform(-half - lo[0], half - hi[0]),
                           rng.uniform(-half - lo[1], half - hi[1])])
-        z_top = float(pts[:, 2].max()) + 4.0
+        z_top = float(pts[:, 2].max()) + CEILING_MARGIN
         label = name or f"gen-seed{seed}"
         try:
             local = Track(name=label, gates=gates, start_position=(0.0, 0.0, z0),
