@@ -145,12 +145,69 @@ def tracks_show(
         f"{_vec(track.start_position)} yaw {track.start_yaw:.2f} rad, "
         f"arena {_vec(track.arena_min)} .. {_vec(track.arena_max)}"
     )
-    table = Table("#", "x", "y", "z", "yaw (deg)", "opening (m)", "frame (m)")
+    table = Table("#", "x", "y", "z", "yaw (deg)", "pitch (deg)", "roll (deg)", "opening (m)",
+                  "frame (m)")
     for i, g in enumerate(track.gates):
         yaw_deg = math.degrees(math.remainder(g.yaw, math.tau))
         table.add_row(str(i), *(f"{v:.2f}" for v in g.position), f"{yaw_deg:.1f}",
+                      f"{math.degrees(g.pitch):.1f}", f"{math.degrees(g.roll):.1f}",
                       f"{g.size:.2f}", f"{g.frame_width:.2f}")
     console.print(table)
+
+
+@tracks_app.command("generate")
+def tracks_generate(
+    count: Annotated[int, typer.Option(min=1, max=100_000, help="How many tracks.")] = 10,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the first track.")] = 0,
+    config: Annotated[
+        Path | None, typer.Option(help="Run config whose [tracks.generator] table to use.")
+    ] = None,
+    level: Annotated[
+        int | None, typer.Option(min=0, help="Difficulty level (of [tracks] levels).")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Write each track here as gen-seedS.toml.")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """Generate tracks (seeds SEED .. SEED + COUNT - 1): their features, the generator's
+    rejections by reason, and optionally the TOML files."""
+    from .config import TracksConfig, read_config_tables
+    from .errors import format_validation_error
+    from .tracks.generator import GenerationStats, generated_tracks, track_features
+
+    table_data = read_config_tables(config).get("tracks", {}) if config is not None else {}
+    try:
+        tracks_config = TracksConfig.model_validate(table_data)
+    except ValidationError as exc:
+        raise IcarusUserError(format_validation_error(exc, f"{config} [tracks]")) from None
+    generator = tracks_config.generator
+    if level is not None:
+        generator = generator.level(level, tracks_config.levels)
+    stats = GenerationStats()
+    made = generated_tracks(generator, seed, count, stats)
+    rows = [{"track": t.name, **track_features(t)} for t in made]
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        for t in made:
+            (out / f"{t.name}.toml").write_text(t.to_toml())
+    if as_json:
+        typer.echo(json.dumps({"tracks": rows, "generation": stats.as_dict()}, indent=2))
+        return
+    table = Table("track", "gates", "m", "turn°", "leg m", "climb m", "lean°", "gate m",
+                  "split-S", title="length, sharpest turn, shortest leg, climb, largest lean, "
+                  "smallest opening")
+    for r in rows:
+        table.add_row(r["track"], f"{r['gates']:.0f}", f"{r['length_m']:.0f}",
+                      f"{r['max_turn_deg']:.0f}", f"{r['min_leg_m']:.1f}", f"{r['climb_m']:.1f}",
+                      f"{r['max_lean_deg']:.0f}", f"{r['min_gate_size_m']:.2f}",
+                      f"{r['split_s']:.0f}")
+    console.print(table)
+    g = stats.as_dict()
+    console.print(f"{g['tracks']} tracks from {g['draws']} draws: rejected "
+                  f"{100 * g['rejection_rate']:.1f} % ("
+                  + ", ".join(f"{k} {v}" for k, v in g["rejected"].items() if v) + ")"
+                  + (f"; files in {out}" if out is not None else ""))
 
 
 @drones_app.callback()

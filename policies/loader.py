@@ -206,6 +206,8 @@ def pilot_file_meta(spec: str) -> dict[str, Any]:
     """The metadata of a shipped pilot or a ``.npz`` pilot file (empty for anything else)."""
     import json
 
+    import numpy as np
+
     if spec in SHIPPED_PILOTS:
         path = PILOTS_DIR / SHIPPED_PILOTS[spec]
     elif spec in NAMED_POLICIES:
@@ -214,8 +216,11 @@ def pilot_file_meta(spec: str) -> dict[str, Any]:
         path = resolve_policy_path(spec)
     if path.suffix != ".npz":
         return {}
-    with np.load(path, allow_pickle=False) as data:
-        return json.loads(str(data["meta"])) if "meta" in data else {}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["meta"])) if "meta" in data else {}
+    except Exception:  # noqa: BLE001 - a broken file: loading the pilot names the problem
+        return {}
 
 
 def training_tracks(spec: str) -> tuple[tuple[int, int], dict[str, Any]] | None:

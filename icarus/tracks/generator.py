@@ -96,7 +96,8 @@ class GeneratorConfig(BaseModel):
         """Level ``k`` of ``levels`` (0 easiest; ``levels - 1`` is this config): fewer gates,
         longer legs, gentler turns and climbs, wider upright gates, no split-S at level 0."""
         if not 0 <= k < levels:
-            raise IcarusUserError(f"generator level {k} is outside 0..{levels - 1}")
+            raise IcarusUserError(f"generator level {k} is outside 0..{levels - 1} ({levels} "
+                                  "levels; [tracks] levels sets how many)")
         t = 1.0 if levels == 1 else k / (levels - 1)
 
         def lerp(easy: float, hard: float) -> float:

@@ -1,0 +1,334 @@
+"""Time-optimal reference laps: the fastest flight through a track's gates for a drone.
+
+``plan(track, drone)`` solves, with CasADi and IPOPT, the minimum-time problem
+
+    min  sum_s T_s   over states x_k, motor thrusts u_k and segment durations T_s
+
+by multiple shooting: the course is cut into one segment per gate passage (start ->
+gate 0 -> gate 1 ...), each of ``nodes`` intervals of length ``T_s / nodes``, integrated
+with one RK4 step per interval. The model (``model = "quadrotor"``) is ICARUS's own ideal
+drone: a rigid body (state: position, velocity, attitude quaternion, body rates) driven by
+four motor thrusts through the X mixer of ``icarus.dynamics.mixer``, with
+
+- each motor thrust within ``[idle, max]`` (``DroneParams``: thrust-to-weight, idle);
+- the body-rate command ICARUS's first-order rate loop needs for the planned angular
+  acceleration, ``w + dw/dt / Kp``, within ``max_body_rate`` (the action's range), so a
+  plan can be flown by the env's action space as it is;
+- the ground: the centre of mass at least ``collision_radius + 0.1 m`` up;
+- each gate passed **inside its opening**: at the segment's last node the position lies
+  in the gate's plane, within ``size / 2 - margin`` of its centre along the gate's own
+  lateral and up axes (so leaning gates are exact), moving forward through it;
+- the start: the track's start pose, at rest.
+
+Simplifications (said, so a figure is read for what it is): the drone model's latency,
+motor lag, drag and PID rate loop are not in the problem (the plan is for the ideal drone
+of the given thrust, inertia and rate limits); gate frames and the arena are obstacles
+only through the opening constraint at the passage (the path between gates is not kept
+clear of other frames); the attitude is free at the passages. ``model = "point_mass"`` is
+the classic point mass with the thrust vector bounded, ``|a + g z| <= TW g``: it has
+closed forms, and it warm-starts the quadrotor.
+
+Warm start: gate centres joined by straight legs at a constant 5 m/s give the point
+mass's first guess; its solution (positions, velocities, segment times, the attitude
+that points thrust along its acceleration) starts the quadrotor.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from .drone import DroneParams, resolve_drone
+from .errors import IcarusUserError
+from .state import GRAVITY
+from .tracks import Track, get_track
+
+GROUND_MARGIN = 0.1  # m above the drone's collision radius
+GUESS_SPEED = 5.0  # m/s of the first guess
+
+
+@dataclass
+class OptimalResult:
+    """A solved lap: the figures and the trajectory at its nodes."""
+
+    track: str
+    drone: str
+    model: str
+    lap_time: float  # s
+    solve_time: float  # s, both stages
+    status: str  # IPOPT's return status
+    success: bool
+    iterations: int
+    segment_times: list[float]  # s, start -> gate 0, gate 0 -> gate 1, ...
+    gate_times: list[float]  # s, when each passage happens
+    peak_speed: float  # m/s
+    max_thrust_use: float  # largest motor thrust / max motor thrust (quadrotor)
+    max_rate_use: float  # largest |rate command| / max_body_rate (quadrotor)
+    t: np.ndarray = field(repr=False)  # (K+1,) s
+    position: np.ndarray = field(repr=False)  # (K+1, 3)
+    velocity: np.ndarray = field(repr=False)  # (K+1, 3)
+    quaternion: np.ndarray | None = field(repr=False, default=None)  # (K+1, 4) wxyz
+    angular_velocity: np.ndarray | None = field(repr=False, default=None)  # (K+1, 3) body
+    motor_thrust: np.ndarray | None = field(repr=False, default=None)  # (K, 4) N
+    command: np.ndarray | None = field(repr=False, default=None)  # (K, 4) CTBR per interval
+
+    def report(self) -> dict[str, Any]:
+        """The JSON figures (no arrays)."""
+        skip = {"t", "position", "velocity", "quaternion", "angular_velocity", "motor_thrust",
+                "command"}
+        return {k: v for k, v in asdict(self).items() if k not in skip}
+
+    def save(self, path) -> None:
+        """The trajectory as an ``.npz`` of plain arrays (and the figures as JSON text)."""
+        import json
+
+        arrays = {k: v for k, v in (("t", self.t), ("position", self.position),
+                                    ("velocity", self.velocity),
+                                    ("quaternion", self.quaternion),
+                                    ("angular_velocity", self.angular_velocity),
+                                    ("motor_thrust", self.motor_thrust),
+                                    ("command", self.command)) if v is not None}
+        np.savez_compressed(path, meta=np.array(json.dumps(self.report())), **arrays)
+
+    def command_at(self, t: np.ndarray) -> np.ndarray:
+        """(n, 4) CTBR command (collective m/s^2, body rates rad/s) held over each interval."""
+        if self.command is None:
+            raise ValueError("a point-mass plan has no body-rate command")
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.command) - 1)
+        return self.command[k]
+
+
+def _gates_of_course(track: Track) -> list:
+    return [track.gates[i % track.num_gates] for i in range(track.course_length)]
+
+
+def _rotmat(q):
+    import casadi as ca
+
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ca.vertcat(
+        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        ca.horzcat(2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        ca.horzcat(2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def _quadrotor(drone: DroneParams, gravity: float):
+    """(f(x, u) -> dx/dt, rate_command(x, u)) as CasADi functions."""
+    import casadi as ca
+
+    from .dynamics.mixer import mixer_matrix
+
+    x = ca.SX.sym("x", 13)
+    u = ca.SX.sym("u", 4)
+    v, q, w = x[3:6], x[6:10], x[10:13]
+    wrench = ca.mtimes(ca.DM(mixer_matrix(drone)), u)
+    thrust, tau = wrench[0], wrench[1:4]
+    inertia = ca.DM(np.asarray(drone.inertia))
+    acc = _rotmat(q)[:, 2] * thrust / drone.mass - ca.DM([0.0, 0.0, gravity])
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    qdot = 0.5 * ca.vertcat(-qx * w[0] - qy * w[1] - qz * w[2],
+                            qw * w[0] + qy * w[2] - qz * w[1],
+                            qw * w[1] - qx * w[2] + qz * w[0],
+                            qw * w[2] + qx * w[1] - qy * w[0])
+    wdot = (tau - ca.cross(w, inertia * w)) / inertia
+    f = ca.Function("f", [x, u], [ca.vertcat(v, acc, qdot, wdot)])
+    rate_command = ca.Function("rate_command", [x, u],
+                               [w + wdot / ca.DM(np.asarray(drone.rate_gain))])
+    return f, rate_command
+
+
+def _point_mass(gravity: float):
+    import casadi as ca
+
+    x = ca.SX.sym("x", 6)
+    u = ca.SX.sym("u", 3)
+    return ca.Function("f", [x, u], [ca.vertcat(x[3:6], u)])
+
+
+def _rk4(f, x, u, dt):
+    k1 = f(x, u)
+    k2 = f(x + dt / 2 * k1, u)
+    k3 = f(x + dt / 2 * k2, u)
+    k4 = f(x + dt * k3, u)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _first_guess(track: Track, nodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions (K+1, 3), velocities and segment times of straight legs at GUESS_SPEED."""
+    pts = [np.asarray(track.start_position, dtype=np.float64)]
+    pts += [np.asarray(g.position, dtype=np.float64) for g in _gates_of_course(track)]
+    pos, vel, times = [pts[0]], [np.zeros(3)], []
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        d = float(np.linalg.norm(b - a))
+        times.append(max(d / GUESS_SPEED, 0.2))
+        direction = (b - a) / max(d, 1e-9)
+        for j in range(1, nodes + 1):
+            pos.append(a + (b - a) * j / nodes)
+            vel.append(direction * GUESS_SPEED)
+    return np.array(pos), np.array(vel), np.array(times)
+
+
+def _solve(opti, max_iter: int, quiet: bool) -> tuple[Any, str, bool, int]:
+    opti.solver("ipopt", {"print_time": False, "ipopt.print_level": 0 if quiet else 3,
+                          "ipopt.sb": "yes", "ipopt.max_iter": max_iter, "ipopt.tol": 1e-6})
+    try:
+        sol = opti.solve()
+    except RuntimeError:
+        sol = opti.debug
+    stats = opti.stats()
+    status = str(stats.get("return_status", "unknown"))
+    return sol, status, bool(stats.get("success", False)), int(stats.get("iter_count", 0))
+
+
+def _gate_constraints(opti, p_k, v_k, gate, margin: float, forward: bool = True) -> None:
+    import casadi as ca
+
+    normal, lateral, up = (ca.DM(a).T for a in gate.axes)  # (1, 3) rows
+    rel = p_k - ca.DM(np.asarray(gate.position))
+    half = gate.size / 2 - margin
+    opti.subject_to(ca.mtimes(normal, rel) == 0)
+    opti.subject_to(opti.bounded(-half, ca.mtimes(lateral, rel), half))
+    opti.subject_to(opti.bounded(-half, ca.mtimes(up, rel), half))
+    if forward:
+        opti.subject_to(ca.mtimes(normal, v_k) >= 0.1)
+
+
+def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12,
+         model: Literal["quadrotor", "point_mass"] = "quadrotor", gate_margin: float = 0.1,
+         gravity: float = GRAVITY, stop_at_end: bool = False, max_iter: int = 3000,
+         quiet: bool = True) -> OptimalResult:
+    """The minimum-time lap of ``track`` for ``drone`` (see the module docstring)."""
+    import casadi as ca
+
+    track, drone = get_track(track), resolve_drone(drone)
+    if track.task == "hover":
+        raise IcarusUserError(f"track {track.name!r} is a hover task: it has no lap to time")
+    if nodes < 2:
+        raise IcarusUserError(f"nodes must be at least 2 per segment, got {nodes}")
+    gates = _gates_of_course(track)
+    if gate_margin >= min(g.size for g in gates) / 2:
+        raise IcarusUserError(f"gate_margin {gate_margin} m leaves no opening; use less than "
+                              f"{min(g.size for g in gates) / 2:.2f} m")
+    t0 = time.time()
+    S, N = len(gates), nodes
+    K = S * N
+    floor = drone.collision_radius + GROUND_MARGIN
+    pos0, vel0, times0 = _first_guess(track, N)
+    a_max = drone.thrust_to_weight * GRAVITY
+
+    # --- stage 1: the point mass ---------------------------------------------------------
+    opti = ca.Opti()
+    X = opti.variable(6, K + 1)
+    U = opti.variable(3, K)
+    T = opti.variable(S)
+    f = _point_mass(gravity)
+    for s in range(S):
+        for j in range(N):
+            k = s * N + j
+            opti.subject_to(X[:, k + 1] == _rk4(f, X[:, k], U[:, k], T[s] / N))
+    thrust_vec = U + ca.repmat(ca.DM([0.0, 0.0, gravity]), 1, K)
+    opti.subject_to(ca.sum1(thrust_vec ** 2) <= a_max ** 2)
+    opti.subject_to(X[2, :] >= floor)
+    opti.subject_to(T >= 0.02 * N)
+    opti.subject_to(X[:, 0] == np.concatenate([track.start_position, np.zeros(3)]))
+    for s, gate in enumerate(gates):
+        k = (s + 1) * N
+        _gate_constraints(opti, X[0:3, k], X[3:6, k], gate, gate_margin,
+                          forward=not (stop_at_end and s == S - 1))
+    if stop_at_end:
+        opti.subject_to(X[3:6, K] == 0)
+    opti.minimize(ca.sum1(T) + 1e-4 * ca.sumsqr(U[:, 1:] - U[:, :-1]) / a_max ** 2)
+    opti.set_initial(X, np.hstack([pos0, vel0]).T)
+    opti.set_initial(T, times0)
+    opti.set_initial(U, np.zeros((3, K)))
+    sol, status, ok, iters = _solve(opti, max_iter, quiet)
+    pm_x, pm_u, pm_t = (np.asarray(sol.value(v)).reshape(shape) for v, shape in
+                        ((X, (6, K + 1)), (U, (3, K)), (T, (S,))))
+    if model == "point_mass":
+        return _result(track, drone, model, t0, status, ok, iters, pm_t, N, pm_x[0:3].T,
+                       pm_x[3:6].T)
+    if model != "quadrotor":
+        raise IcarusUserError(f"model {model!r}: use 'quadrotor' or 'point_mass'")
+
+    # --- stage 2: the quadrotor, warm-started from the point mass ------------------------
+    opti = ca.Opti()
+    X = opti.variable(13, K + 1)
+    U = opti.variable(4, K)
+    T = opti.variable(S)
+    f, rate_command = _quadrotor(drone, gravity)
+    f_max, f_min = drone.max_motor_thrust, drone.idle_motor_thrust
+    max_rate = np.asarray(drone.max_body_rate)
+    for s in range(S):
+        for j in range(N):
+            k = s * N + j
+            opti.subject_to(X[:, k + 1] == _rk4(f, X[:, k], U[:, k], T[s] / N))
+            cmd = rate_command(X[:, k], U[:, k])
+            opti.subject_to(opti.bounded(-max_rate, cmd, max_rate))
+    opti.subject_to(opti.bounded(f_min, U, f_max))
+    opti.subject_to(X[2, :] >= floor)
+    opti.subject_to(T >= 0.02 * N)
+    yaw0 = track.start_yaw
+    q0 = [math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2)]
+    opti.subject_to(X[:, 0] == np.concatenate([track.start_position, np.zeros(3), q0,
+                                               np.zeros(3)]))
+    for s, gate in enumerate(gates):
+        k = (s + 1) * N
+        _gate_constraints(opti, X[0:3, k], X[3:6, k], gate, gate_margin,
+                          forward=not (stop_at_end and s == S - 1))
+    if stop_at_end:
+        opti.subject_to(X[3:6, K] == 0)
+    opti.minimize(ca.sum1(T) + 1e-4 * ca.sumsqr(U[:, 1:] - U[:, :-1]) / f_max ** 2)
+    q_guess = _attitude_guess(pm_x[3:6].T, pm_u.T, gravity, yaw0)
+    opti.set_initial(X, np.vstack([pm_x, q_guess.T, np.zeros((3, K + 1))]))
+    thrust = np.linalg.norm(pm_u.T + [0.0, 0.0, gravity], axis=1) * drone.mass / 4
+    opti.set_initial(U, np.tile(np.clip(thrust, f_min, f_max), (4, 1)))
+    opti.set_initial(T, pm_t)
+    sol, status, ok, iters2 = _solve(opti, max_iter, quiet)
+    x = np.asarray(sol.value(X)).reshape(13, K + 1)
+    u = np.asarray(sol.value(U)).reshape(4, K)
+    seg = np.asarray(sol.value(T)).reshape(S)
+    rates = np.array([np.asarray(rate_command(x[:, k], u[:, k])).ravel() for k in range(K)])
+    collective = u.sum(axis=0) / drone.mass
+    result = _result(track, drone, model, t0, status, ok, iters + iters2, seg, N, x[0:3].T,
+                     x[3:6].T)
+    q = x[6:10].T
+    result.quaternion = q / np.linalg.norm(q, axis=1, keepdims=True)
+    result.angular_velocity = x[10:13].T
+    result.motor_thrust = u.T
+    result.command = np.column_stack([collective, rates])
+    result.max_thrust_use = float(u.max() / f_max)
+    result.max_rate_use = float(np.max(np.abs(rates) / max_rate))
+    return result
+
+
+def _attitude_guess(vel: np.ndarray, acc: np.ndarray, gravity: float, yaw0: float
+                    ) -> np.ndarray:
+    """(K+1, 4) quaternions whose body z is along the point mass's thrust, heading along
+    its velocity."""
+    from .state import euler_to_quat
+
+    acc = np.vstack([acc, acc[-1:]])
+    z = acc + np.array([0.0, 0.0, gravity])
+    z /= np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-9)
+    heading = np.where(np.linalg.norm(vel[:, :2], axis=1) > 0.5,
+                       np.arctan2(vel[:, 1], vel[:, 0]), yaw0)
+    roll = np.arcsin(np.clip(-(z[:, 0] * np.sin(heading) - z[:, 1] * np.cos(heading)), -1, 1))
+    pitch = np.arctan2(z[:, 0] * np.cos(heading) + z[:, 1] * np.sin(heading), z[:, 2])
+    return euler_to_quat(np.column_stack([roll, pitch, heading]))
+
+
+def _result(track, drone, model, t0, status, ok, iters, seg, nodes, pos, vel
+            ) -> OptimalResult:
+    t = np.concatenate([[0.0], np.cumsum(np.repeat(seg / nodes, nodes))])
+    gate_times = np.cumsum(seg).tolist()
+    return OptimalResult(
+        track=track.name, drone=drone.name, model=model, lap_time=float(seg.sum()),
+        solve_time=time.time() - t0, status=status, success=ok, iterations=iters,
+        segment_times=seg.tolist(), gate_times=gate_times,
+        peak_speed=float(np.linalg.norm(vel, axis=1).max()), max_thrust_use=float("nan"),
+        max_rate_use=float("nan"), t=t, position=pos, velocity=vel)
