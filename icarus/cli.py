@@ -523,6 +523,62 @@ def train(
                       f"{run.wall_time:.0f} s of training); pilot: {out / 'pilot.npz'}")
 
 
+@app.command("optimal")
+def optimal_cmd(
+    track: Annotated[str, typer.Option(help="Track name or TOML file.")] = "straight-3",
+    drone: Annotated[str, typer.Option(help=DRONE_HELP)] = "racer",
+    nodes: Annotated[int, typer.Option(min=2, max=200, help="Intervals per gate segment.")] = 12,
+    model: Annotated[str, typer.Option(help="'quadrotor' (rigid body, motor thrusts) or "
+                                            "'point_mass'.")] = "quadrotor",
+    gate_margin: Annotated[float, typer.Option(min=0.0, help="Keep this far inside each "
+                                                              "opening, m.")] = 0.1,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the figures here.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Draw the optimal path (PNG).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Write the trajectory (.npz).")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No table.")] = False,
+) -> None:
+    """The time-optimal lap of a track for a drone (CasADi + IPOPT): lap time, peak speed,
+    thrust and rate use, solve time. docs/optimal.md says what the model includes."""
+    from .optimal import plan
+    from .tracks import get_track
+
+    if model not in ("quadrotor", "point_mass"):
+        raise IcarusUserError(f"--model {model!r}: use 'quadrotor' or 'point_mass'")
+    for path, suffix in ((json_out, ".json"), (out, ".npz"), (plot, ".png")):
+        if path is not None and path.suffix != suffix:
+            raise IcarusUserError(f"{path}: give a {suffix} file")
+    track_obj = get_track(track)
+    result = plan(track_obj, drone, nodes=nodes, model=model, gate_margin=gate_margin)
+    report = result.report()
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(report, indent=2) + "\n")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        result.save(out)
+    if plot is not None:
+        from .plotting import plot_optimal
+
+        plot_optimal(track_obj, result, plot)
+    if not quiet:
+        table = Table(title=f"time-optimal lap: {result.track}, {result.drone} ({model})")
+        table.add_column("figure")
+        table.add_column("value", justify="right")
+        table.add_row("lap time", f"{result.lap_time:.3f} s")
+        table.add_row("peak speed", f"{result.peak_speed:.1f} m/s")
+        if model == "quadrotor":
+            table.add_row("max motor thrust / limit", f"{result.max_thrust_use:.2f}")
+            table.add_row("max rate command / limit", f"{result.max_rate_use:.2f}")
+        table.add_row("solve time", f"{result.solve_time:.1f} s ({result.iterations} "
+                                    "iterations)")
+        table.add_row("solver", result.status)
+        console.print(table)
+    if not result.success:
+        err_console.print(f"warning: IPOPT did not converge ({result.status}); the figures are "
+                          "those of its last iterate", highlight=False)
+        raise typer.Exit(1)
+
+
 @app.command("plot")
 def plot_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory (TensorBoard logs in it).")],

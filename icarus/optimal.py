@@ -12,21 +12,23 @@ four motor thrusts through the X mixer of ``icarus.dynamics.mixer``, with
 
 - each motor thrust within ``[idle, max]`` (``DroneParams``: thrust-to-weight, idle);
 - the body-rate command ICARUS's first-order rate loop needs for the planned angular
-  acceleration, ``w + dw/dt / Kp``, within ``max_body_rate`` (the action's range), so a
-  plan can be flown by the env's action space as it is;
+  acceleration, ``w + dw/dt / Kp``, within ``max_body_rate`` (the action's range) at both
+  ends of every interval, so a plan can be flown by the env's action space as it is;
 - the ground: the centre of mass at least ``collision_radius + 0.1 m`` up;
 - each gate passed **inside its opening**: at the segment's last node the position lies
   in the gate's plane, within ``size / 2 - margin`` of its centre along the gate's own
   lateral and up axes (so leaning gates are exact), moving forward through it;
 - the start: the track's start pose, at rest.
 
-Simplifications (said, so a figure is read for what it is): the drone model's latency,
-motor lag, drag and PID rate loop are not in the problem (the plan is for the ideal drone
-of the given thrust, inertia and rate limits); gate frames and the arena are obstacles
+Body-frame drag (linear and quadratic, per axis, as ``icarus.dynamics.drag``) and the
+idle thrust floor are in the model. Simplifications (said, so a figure is read for what
+it is): the drone model's command latency, motor lag and PID rate loop are not in the
+problem (the plan assumes motors and the first-order rate loop follow at once); gate frames and the arena are obstacles
 only through the opening constraint at the passage (the path between gates is not kept
 clear of other frames); the attitude is free at the passages. ``model = "point_mass"`` is
 the classic point mass with the thrust vector bounded, ``|a + g z| <= TW g``: it has
-closed forms, and it warm-starts the quadrotor.
+closed forms (``u`` is its acceleration, drag as the mean of the axes), and it
+warm-starts the quadrotor.
 
 Warm start: gate centres joined by straight legs at a constant 5 m/s give the point
 mass's first guess; its solution (positions, velocities, segment times, the attitude
@@ -49,6 +51,7 @@ from .tracks import Track, get_track
 
 GROUND_MARGIN = 0.1  # m above the drone's collision radius
 GUESS_SPEED = 5.0  # m/s of the first guess
+MIN_DT = 1e-3  # s, the shortest interval (keeps segment durations away from zero)
 
 
 @dataclass
@@ -94,12 +97,22 @@ class OptimalResult:
                                     ("command", self.command)) if v is not None}
         np.savez_compressed(path, meta=np.array(json.dumps(self.report())), **arrays)
 
-    def command_at(self, t: np.ndarray) -> np.ndarray:
-        """(n, 4) CTBR command (collective m/s^2, body rates rad/s) held over each interval."""
-        if self.command is None:
+    def command_at(self, t: np.ndarray, rate_gain: np.ndarray) -> np.ndarray:
+        """(n, 4) CTBR command (collective m/s^2, body rates rad/s) at times ``t`` for a
+        first-order rate loop of gain ``rate_gain``: the collective of the interval, and
+        ``w(t) + dw/dt / Kp`` with the plan's body rates interpolated within the interval
+        (its torque, so dw/dt, is constant there) -- what makes the env's rate loop follow
+        the plan's angular acceleration."""
+        if self.command is None or self.angular_velocity is None:
             raise ValueError("a point-mass plan has no body-rate command")
+        t = np.asarray(t, dtype=np.float64)
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.command) - 1)
-        return self.command[k]
+        t0, t1 = self.t[k], self.t[k + 1]
+        w0, w1 = self.angular_velocity[k], self.angular_velocity[k + 1]
+        frac = np.clip((t - t0) / np.maximum(t1 - t0, 1e-12), 0.0, 1.0)[:, None]
+        wdot = (w1 - w0) / np.maximum(t1 - t0, 1e-12)[:, None]
+        rates = w0 + frac * (w1 - w0) + wdot / np.asarray(rate_gain)
+        return np.column_stack([self.command[k, 0], rates])
 
 
 def _gates_of_course(track: Track) -> list:
@@ -129,7 +142,13 @@ def _quadrotor(drone: DroneParams, gravity: float):
     wrench = ca.mtimes(ca.DM(mixer_matrix(drone)), u)
     thrust, tau = wrench[0], wrench[1:4]
     inertia = ca.DM(np.asarray(drone.inertia))
-    acc = _rotmat(q)[:, 2] * thrust / drone.mass - ca.DM([0.0, 0.0, gravity])
+    rot = _rotmat(q)
+    acc = rot[:, 2] * thrust / drone.mass - ca.DM([0.0, 0.0, gravity])
+    if any(drone.drag_linear) or any(drone.drag_quadratic):  # body-frame drag, as the env
+        v_b = ca.mtimes(rot.T, v)
+        speed = ca.sqrt(v_b ** 2 + 1e-6)  # a smooth |v_b|
+        lin, quad = ca.DM(np.asarray(drone.drag_linear)), ca.DM(np.asarray(drone.drag_quadratic))
+        acc += ca.mtimes(rot, -(lin + quad * speed) * v_b)
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     qdot = 0.5 * ca.vertcat(-qx * w[0] - qy * w[1] - qz * w[2],
                             qw * w[0] + qy * w[2] - qz * w[1],
@@ -142,20 +161,28 @@ def _quadrotor(drone: DroneParams, gravity: float):
     return f, rate_command
 
 
-def _point_mass(gravity: float):
+def _point_mass(drone: DroneParams):
+    """The point mass; drag, if the drone has any, as its axis mean (an isotropic guess)."""
     import casadi as ca
 
     x = ca.SX.sym("x", 6)
     u = ca.SX.sym("u", 3)
-    return ca.Function("f", [x, u], [ca.vertcat(x[3:6], u)])
+    v = x[3:6]
+    lin, quad = float(np.mean(drone.drag_linear)), float(np.mean(drone.drag_quadratic))
+    drag = -(lin + quad * ca.sqrt(ca.sumsqr(v) + 1e-6)) * v if lin or quad else 0.0
+    return ca.Function("f", [x, u], [ca.vertcat(v, u + drag)])
 
 
-def _rk4(f, x, u, dt):
-    k1 = f(x, u)
-    k2 = f(x + dt / 2 * k1, u)
-    k3 = f(x + dt / 2 * k2, u)
-    k4 = f(x + dt * k3, u)
-    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+def _rk4(f, x, u, dt, steps: int = 1):
+    """``steps`` RK4 steps of ``dt / steps`` under the held input ``u``."""
+    h = dt / steps
+    for _ in range(steps):
+        k1 = f(x, u)
+        k2 = f(x + h / 2 * k1, u)
+        k3 = f(x + h / 2 * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
 
 
 def _first_guess(track: Track, nodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -201,7 +228,7 @@ def _gate_constraints(opti, p_k, v_k, gate, margin: float, forward: bool = True)
 def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12,
          model: Literal["quadrotor", "point_mass"] = "quadrotor", gate_margin: float = 0.1,
          gravity: float = GRAVITY, stop_at_end: bool = False, max_iter: int = 3000,
-         quiet: bool = True) -> OptimalResult:
+         substeps: int = 2, quiet: bool = True) -> OptimalResult:
     """The minimum-time lap of ``track`` for ``drone`` (see the module docstring)."""
     import casadi as ca
 
@@ -226,7 +253,7 @@ def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12
     X = opti.variable(6, K + 1)
     U = opti.variable(3, K)
     T = opti.variable(S)
-    f = _point_mass(gravity)
+    f = _point_mass(drone)
     for s in range(S):
         for j in range(N):
             k = s * N + j
@@ -234,7 +261,7 @@ def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12
     thrust_vec = U + ca.repmat(ca.DM([0.0, 0.0, gravity]), 1, K)
     opti.subject_to(ca.sum1(thrust_vec ** 2) <= a_max ** 2)
     opti.subject_to(X[2, :] >= floor)
-    opti.subject_to(T >= 0.02 * N)
+    opti.subject_to(T >= MIN_DT * N)
     opti.subject_to(X[:, 0] == np.concatenate([track.start_position, np.zeros(3)]))
     for s, gate in enumerate(gates):
         k = (s + 1) * N
@@ -266,12 +293,15 @@ def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12
     for s in range(S):
         for j in range(N):
             k = s * N + j
-            opti.subject_to(X[:, k + 1] == _rk4(f, X[:, k], U[:, k], T[s] / N))
+            opti.subject_to(X[:, k + 1] == _rk4(f, X[:, k], U[:, k], T[s] / N, substeps))
             cmd = rate_command(X[:, k], U[:, k])
             opti.subject_to(opti.bounded(-max_rate, cmd, max_rate))
+            # the command at the interval's end: its rates plus the same angular acceleration
+            opti.subject_to(opti.bounded(-max_rate, cmd - X[10:13, k] + X[10:13, k + 1],
+                                         max_rate))
     opti.subject_to(opti.bounded(f_min, U, f_max))
     opti.subject_to(X[2, :] >= floor)
-    opti.subject_to(T >= 0.02 * N)
+    opti.subject_to(T >= MIN_DT * N)
     yaw0 = track.start_yaw
     q0 = [math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2)]
     opti.subject_to(X[:, 0] == np.concatenate([track.start_position, np.zeros(3), q0,

@@ -335,6 +335,35 @@ def plot_laps(
     return path
 
 
+def plot_optimal(track: Track, result: Any, path: Path, width: float = 10.0,
+                 dpi: int = 100) -> None:
+    """The time-optimal path (``icarus.optimal.OptimalResult``) in both views, coloured by
+    speed, with the gates and the lap's figures in the title (``icarus optimal --plot``)."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    path = _check_image_path(path, (".png",), "--plot")
+    plt = _pyplot()
+    pos = np.asarray(result.position)
+    speed = np.linalg.norm(np.asarray(result.velocity), axis=1)
+    fig, top, side, cax = _setup_views(plt, track, [pos], width, dpi)
+    norm = Normalize(0.0, max(float(speed.max()), 1e-3))
+    seg_speed = 0.5 * (speed[1:] + speed[:-1])
+    _draw_gates_top(top, track)
+    _draw_gates_side(side, track)
+    top.add_collection(_speed_collection(pos[:, :2], seg_speed, norm, lw=2.0))
+    side.add_collection(_speed_collection(pos[:, [0, 2]], seg_speed, norm, lw=2.0))
+    for ax, ij in ((top, (0, 1)), (side, (0, 2))):
+        ax.plot(track.start_position[ij[0]], track.start_position[ij[1]], marker="^",
+                color="black", ms=7, zorder=5, ls="none")
+    fig.colorbar(ScalarMappable(norm=norm, cmap=CMAP), cax=cax, label="speed (m/s)")
+    fig.suptitle(f"time-optimal lap of {track.name} for {result.drone} ({result.model}): "
+                 f"{result.lap_time:.3f} s, peak {result.peak_speed:.1f} m/s, solved in "
+                 f"{result.solve_time:.1f} s ({result.status})", fontsize=10)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def plot_worst_tracks(tracks: Sequence[Track], results: Sequence[EpisodeResult],
                       report: dict[str, Any], path: Path, count: int = 6,
                       dt: float = DEFAULT_DT) -> list[int]:

@@ -108,6 +108,46 @@ def split_s() -> Track:
     )
 
 
+def grandprix_17() -> Track:
+    """A competition-like course: 17 gates of 1.5 m over 251 m, an 11 m climb, one lean.
+
+    Built from teams' public measurements of the 2026 AI Grand Prix second-round course
+    (docs/tracks.md; not an official map): legs 8.3-22.5 m (median 15.3), turns up to
+    76.5 degrees (mean 32) with 10-12 m exits after the sharpest, an 11 m climb over the
+    first 8 gates, gate 12 leaning 22 degrees; gates 1.5 m inside, 2.7 m outside."""
+    from .generator import _orient
+
+    legs = [12.0, 15.3, 18.2, 15.8, 16.8, 20.4, 15.3, 13.2, 22.5, 8.3, 11.0, 16.5, 14.6,
+            17.3, 12.4, 10.5, 10.9]  # start -> gate 0, gate 0 -> gate 1, ...; 251.0 m
+    turns = [20.0, -35.0, 15.0, 40.0, -25.0, 30.0, -10.0, 45.0, -20.0, 76.5, 30.0, -15.0,
+             12.0, -5.0, -70.0, 65.0]  # heading change at gates 0..15, deg
+    heights = [2.0, 3.5, 5.2, 6.8, 8.4, 10.3, 11.8, 13.0, 11.0, 9.5, 8.0, 6.2, 5.0, 3.8,
+               3.0, 2.5, 2.2]
+    pos, heading = np.array([0.0, 0.0, 2.0]), 0.0
+    specs = []
+    for i, leg in enumerate(legs):
+        step = np.array([math.cos(heading), math.sin(heading), 0.0])
+        flat = math.sqrt(max(leg ** 2 - (heights[i] - pos[2]) ** 2, 1.0))
+        pos = pos + flat * step
+        pos[2] = heights[i]
+        specs.append({"position": pos.copy(), "yaw": None, "size": 1.5, "frame": 0.6,
+                      "roll": math.radians(22.0) if i == 12 else 0.0, "split": None})
+        if i < len(turns):
+            heading += math.radians(turns[i])
+    gates = _orient(specs, np.array([0.0, 0.0, 2.0]))
+    xy = np.array([g.position[:2] for g in gates] + [[0.0, 0.0]])
+    lo, hi = xy.min(axis=0) - 8.0, xy.max(axis=0) + 8.0
+    return Track(
+        name="grandprix-17",
+        description="17 gates, 251 m, 11 m climb, one 22 deg lean: built from teams' public "
+                    "measurements of the 2026 AI Grand Prix round-2 course (not official)",
+        gates=gates,
+        start_position=(0.0, 0.0, 2.0),
+        arena_min=(float(lo[0]), float(lo[1]), 0.0),
+        arena_max=(float(hi[0]), float(hi[1]), 22.0),
+    )
+
+
 def hover() -> Track:
     """Sanity task: reach the point (0, 0, 1.5) from 1 m below and hold it."""
     return Track(
@@ -172,7 +212,8 @@ _FAMILIES: dict[str, tuple[Callable[..., Track], str]] = {
     "circle": (circle, "N gates on a circle, counter-clockwise"),
     "random": (random_track, "N gates by a seeded random walk (random-N-seedS)"),
 }
-_FIXED: dict[str, Callable[[], Track]] = {"split-s": split_s, "hover": hover}
+_FIXED: dict[str, Callable[[], Track]] = {"split-s": split_s, "grandprix-17": grandprix_17,
+                                          "hover": hover}
 _GENERATED_RE = re.compile(r"^gen-seed(?P<seed>\d+)$")
 _FAMILY_RE = re.compile(r"^(?P<family>[a-z]+)-(?P<n>\d+)(?:-seed(?P<seed>\d+))?$")
 
