@@ -23,9 +23,10 @@ four motor thrusts through the X mixer of ``icarus.dynamics.mixer``, with
 Body-frame drag (linear and quadratic, per axis, as ``icarus.dynamics.drag``) and the
 idle thrust floor are in the model. Simplifications (said, so a figure is read for what
 it is): the drone model's command latency, motor lag and PID rate loop are not in the
-problem (the plan assumes motors and the first-order rate loop follow at once); gate frames and the arena are obstacles
-only through the opening constraint at the passage (the path between gates is not kept
-clear of other frames); the attitude is free at the passages. ``model = "point_mass"`` is
+problem (the plan assumes motors and the first-order rate loop follow at once); gate
+frames and the arena are obstacles only through the opening constraint at the passage
+(the path between gates is not kept clear of other frames); the attitude is free at the
+passages. ``model = "point_mass"`` is
 the classic point mass with the thrust vector bounded, ``|a + g z| <= TW g``: it has
 closed forms (``u`` is its acceleration, drag as the mean of the axes), and it
 warm-starts the quadrotor.
