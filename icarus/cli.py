@@ -333,6 +333,11 @@ def eval_cmd(
         bool, typer.Option("--allow-seed-overlap",
                            help="With --tracks: fly track seeds the pilot trained on.")
     ] = False,
+    optimal: Annotated[
+        Path | None, typer.Option(help="An `icarus optimal --out` trajectory (.npz) of this "
+                                       "track: report the time lost per segment to it, and "
+                                       "overlay it on --plot.")
+    ] = None,
 ) -> None:
     """Fly a policy for some episodes and report gates, success, crashes and lap times.
 
@@ -402,6 +407,11 @@ def eval_cmd(
          "env_config": env_source,
          "randomize": env_config.randomize.model_dump(exclude_none=True)},
     )
+    best = _load_optimal(optimal, track_obj.name) if optimal is not None else None
+    if best is not None:
+        from .evaluation import optimal_comparison
+
+        best["comparison"] = report["optimal"] = optimal_comparison(results, best["meta"])
     if many:
         from .evaluation import track_analysis
         from .tracks.generator import track_features
@@ -430,7 +440,7 @@ def eval_cmd(
 
         dt = 1.0 / env_config.control_hz
         if plot is not None:
-            plot_laps(track_obj, results, report, plot, dt=dt)
+            plot_laps(track_obj, results, report, plot, dt=dt, optimal=best)
             if not quiet:
                 console.print(f"lap plot written to {plot}")
         if video is not None:
@@ -822,6 +832,23 @@ def bench(
         console.print(f"scaling plot written to {plot}")
 
 
+def _load_optimal(path: Path, track_name: str) -> dict[str, Any]:
+    """An ``icarus optimal --out`` file: its figures and optimal path, for this track."""
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            position = data["position"]
+    except (OSError, KeyError, ValueError) as exc:
+        raise IcarusUserError(f"--optimal {path}: not an `icarus optimal --out` file "
+                              f"({type(exc).__name__})") from None
+    if meta.get("track") != track_name:
+        raise IcarusUserError(f"--optimal {path} is the optimal lap of {meta.get('track')!r}, "
+                              f"not of {track_name!r}; solve it with icarus optimal --track")
+    return {"meta": meta, "position": position}
+
+
 def _many_tracks(tracks: str | None, count: int, seed: int, policy: str,
                  allow_overlap: bool, quiet: bool) -> dict[str, Any] | None:
     """The generated tracks of ``eval --tracks generated``: seeds, the pilot's training
@@ -876,6 +903,8 @@ def print_track_analysis(report: dict[str, Any]) -> None:
 
 
 def print_report(report: dict[str, Any]) -> None:
+    import numpy as np
+
     from .evaluation import fmt
 
     m = report["metrics"]
@@ -894,6 +923,14 @@ def print_report(report: dict[str, Any]) -> None:
         table.add_row(f"  reached gate {k + 1}", fmt(pct, unit=" %"))
     if m["crash_causes"]:
         table.add_row("crash causes", ", ".join(f"{k}: {v}" for k, v in m["crash_causes"].items()))
+    best = report.get("optimal")
+    if best is not None:
+        table.add_row("optimal lap", fmt(best["optimal_lap_time"], ".3f", " s"))
+        table.add_row("lap / optimal", fmt(best["lap_ratio"], ".3f"))
+        if best["time_lost"]:
+            worst = int(np.argmax(best["time_lost"]))
+            table.add_row("most time lost", f"segment to gate {worst}: "
+                          f"{best['time_lost'][worst]:+.2f} s")
     console.print(table)
 
 

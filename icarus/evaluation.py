@@ -40,6 +40,7 @@ class EpisodeResult:
     reward: float
     start_gate: int
     path: list[list[float]] = field(default_factory=list)  # positions, when recorded
+    gate_times: list[float] = field(default_factory=list)  # s into the episode, per passage
     track_id: int = 0  # the track's index in a list, or its generator seed
     track_level: int = 0  # the generator difficulty level (0 for a fixed track)
 
@@ -94,6 +95,7 @@ def _run_round(
     active = np.ones(n, dtype=bool)
     reward_sum = np.zeros(n)
     speeds: list[list[float]] = [[] for _ in range(n)]
+    times: list[list[float]] = [[] for _ in range(n)]
     paths: list[list[list[float]]] = [[] for _ in range(n)]
     out: list[EpisodeResult | None] = [None] * n
     course_length = env.track_batch.course_length.copy()  # each env's first (only) episode
@@ -111,6 +113,7 @@ def _run_round(
         speed = np.linalg.norm(last_obs[:, 3:6], axis=1)
         for i in np.flatnonzero(passed):
             speeds[i].append(float(speed[i]))
+            times[i].append(float(info["episode_time"][i]))
         if record_paths:
             for i in np.flatnonzero(active):
                 paths[i].append(last_obs[i, 0:3].astype(float).tolist())
@@ -128,6 +131,7 @@ def _run_round(
                 reward=float(reward_sum[i]),
                 start_gate=int(info["start_gate"][i]),
                 path=paths[i],
+                gate_times=times[i],
                 track_id=int(info["track_id"][i]) if "track_id" in info else 0,
                 track_level=int(info["track_level"][i]) if "track_level" in info else 0,
             )
@@ -224,3 +228,21 @@ def track_analysis(results: list[EpisodeResult], features: list[dict[str, float]
                      "crash_cause": results[k].crash_cause} for k in order[:worst]
                     if not results[k].success]
     return {"features": ranked, "worst": worst_tracks}
+
+
+def optimal_comparison(results: list[EpisodeResult], optimal: dict[str, Any]) -> dict[str, Any]:
+    """Time lost per segment against an optimal lap (``icarus optimal --json`` figures):
+    the mean duration of each segment (start -> gate 0, gate 0 -> gate 1 ...) over the
+    episodes that flew the whole course from the start, minus the optimal one."""
+    best = np.asarray(optimal["segment_times"], dtype=np.float64)
+    whole = [r for r in results if r.success and r.start_gate == 0
+             and len(r.gate_times) == len(best)]
+    out: dict[str, Any] = {"optimal_lap_time": float(best.sum()), "episodes": len(whole),
+                           "optimal_segment_times": best.tolist()}
+    if not whole:
+        out.update(pilot_segment_times=None, time_lost=None, lap_ratio=None)
+        return out
+    flown = np.mean([np.diff([0.0, *r.gate_times]) for r in whole], axis=0)
+    out.update(pilot_segment_times=flown.tolist(), time_lost=(flown - best).tolist(),
+               lap_ratio=float(flown.sum() / best.sum()))
+    return out

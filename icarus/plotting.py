@@ -235,11 +235,14 @@ def plot_laps(
     path: Path,
     dt: float = DEFAULT_DT,
     dpi: int = 100,
+    optimal: dict[str, Any] | None = None,
 ) -> Path:
     """Top-down and side views of ``track`` with every path in ``results``; a PNG at ``path``.
 
     ``results`` need recorded paths (``evaluate(..., record_paths=True)``);
-    ``dt`` is the time between recorded positions (1 / control_hz).
+    ``dt`` is the time between recorded positions (1 / control_hz). ``optimal``
+    (``{"position": (K, 3), "comparison": optimal_comparison(...)}``) overlays the optimal
+    path, dashed, and writes at each gate the time the pilot lost on the segment to it.
     """
     path = _check_image_path(path, (".png",), "plot")
     if results and not any(len(r.path) for r in results):
@@ -261,7 +264,8 @@ def plot_laps(
                 if not r.success and r.crash_cause == "none" and len(p)]
     missed = Counter(m for r in results if (m := _missed_gate(r, track.num_gates)) is not None
                      ) if track.task == "race" else Counter()
-    n_legend = (2 if track.task == "hover" else 3) + len(counts) + bool(timeouts) + bool(missed)
+    n_legend = ((2 if track.task == "hover" else 3) + len(counts) + bool(timeouts)
+                + bool(missed) + (optimal is not None))
     legend_cols = min(n_legend, 6)
     legend_rows = math.ceil(n_legend / legend_cols)
 
@@ -316,6 +320,17 @@ def plot_laps(
     if missed:
         legend.append(Line2D([], [], marker="o", mfc="none", mec="red", ls="none",
                              label=f"missed gate ({sum(missed.values())} episodes)"))
+    if optimal is not None:
+        best = np.asarray(optimal["position"])
+        for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+            ax.plot(best[:, i], best[:, j], ls="--", color="black", lw=1.2, zorder=4)
+        lost = optimal["comparison"].get("time_lost")
+        for k, value in enumerate(lost or []):
+            c = track.gates[k % track.num_gates].position
+            top.annotate(f"{value:+.2f} s", (c[0], c[1]), xytext=(6, -10),
+                         textcoords="offset points", fontsize=7, color="black", zorder=7)
+        legend.append(Line2D([], [], ls="--", color="black", lw=1.2,
+                             label="optimal (time lost per segment)"))
     if track.task == "hover":
         legend.append(Line2D([], [], marker="*", color="crimson", mec="black", mew=0.5, ms=10,
                              ls="none", label="hover target"))

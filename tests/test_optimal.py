@@ -83,3 +83,23 @@ def test_the_command_writes_its_figures_and_refuses_bad_options(tmp_path):
         assert data["position"].shape[1] == 3 and data["command"].shape[1] == 4
     bad = CliRunner().invoke(app, ["optimal", "--model", "rocket"])
     assert bad.exit_code != 0 and "rocket" in str(bad.exception)
+
+
+def test_eval_reports_the_time_lost_to_the_optimum_and_overlays_it(tmp_path):
+    traj = tmp_path / "s3.npz"
+    runner = CliRunner()
+    assert runner.invoke(app, ["optimal", "--track", "straight-3", "--out", str(traj),
+                               "--quiet"]).exit_code == 0
+    report_path, plot = tmp_path / "eval.json", tmp_path / "laps.png"
+    result = runner.invoke(app, ["eval", "--track", "straight-3", "--episodes", "4",
+                                 "--optimal", str(traj), "--json", str(report_path),
+                                 "--plot", str(plot), "--quiet"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    best = json.loads(report_path.read_text())["optimal"]
+    lap = json.loads(report_path.read_text())["metrics"]["avg_lap_time"]
+    assert best["episodes"] == 4 and len(best["time_lost"]) == 3
+    assert all(t > 0 for t in best["time_lost"])  # the scripted pilot is slower everywhere
+    assert best["lap_ratio"] == pytest.approx(lap / best["optimal_lap_time"], rel=1e-3)
+    assert plot.stat().st_size > 10_000
+    wrong = runner.invoke(app, ["eval", "--track", "slalom-3", "--optimal", str(traj)])
+    assert wrong.exit_code != 0 and "not of 'slalom-3'" in str(wrong.exception)
