@@ -589,6 +589,77 @@ def optimal_cmd(
         raise typer.Exit(1)
 
 
+@app.command("sweep")
+def sweep_cmd(
+    config: Annotated[str, typer.Argument(help="A sweep file (run config + [sweep]), or "
+                                              "'show' to print a sweep's results.")],
+    directory: Annotated[Path | None, typer.Argument(help="With 'show': the sweep's --out "
+                                                          "directory.")] = None,
+    trials: Annotated[int, typer.Option(min=1, max=100_000, help="Trials in the study, "
+                                        "counted across every worker and machine.")] = 20,
+    jobs: Annotated[int, typer.Option(min=1, max=64, help="Worker processes here.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Sweep directory: trial-N run directories "
+                                             "and the journal [default: runs/sweep-STUDY].")
+                   ] = None,
+    storage: Annotated[str | None, typer.Option(help="An Optuna storage URL (postgresql://, "
+                                                "mysql://, sqlite:///) instead of the journal "
+                                                "file; other machines join with the same URL.")
+                       ] = None,
+    study: Annotated[str | None, typer.Option(help="Study name [default: [sweep] study].")
+                     ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="With 'show': machine-readable.")
+                       ] = False,
+) -> None:
+    """Sweep hyperparameters with Optuna (TPE sampler, median pruner): every trial is a run
+    directory; a killed sweep resumes. `icarus sweep show DIR` prints the best trials and the
+    parameter importances (docs/training.md, "Sweeps")."""
+    from .training.sweep import load_sweep, run_sweep, summary
+
+    if config == "show":
+        if directory is None and storage is None:
+            raise IcarusUserError("icarus sweep show DIR: give the sweep's --out directory")
+        report = summary(directory or Path("."), storage, study)
+        if as_json:
+            typer.echo(json.dumps(report, indent=2))
+            return
+        _print_sweep(report)
+        return
+    if directory is not None:
+        raise IcarusUserError(f"unexpected argument {directory}; the sweep directory is --out")
+    path = Path(config)
+    if not path.is_file():
+        raise IcarusUserError(f"sweep file {path} not found")
+    sweep, _ = load_sweep(path)
+    out = out or Path("runs") / f"sweep-{study or sweep.study}"
+    run_sweep(path, out, trials, jobs, storage, study)
+    _print_sweep(summary(out, storage, study or sweep.study))
+    console.print(f"sweep in {out}; `icarus sweep show {out}` prints it again, "
+                  f"`optuna-dashboard {out / 'journal.log'}` opens it" if storage is None
+                  else f"sweep in {out}; study {study or sweep.study} in {storage}")
+
+
+def _print_sweep(report: dict[str, Any]) -> None:
+    from .evaluation import fmt
+
+    states: dict[str, int] = {}
+    for t in report["trials"]:
+        states[t["state"]] = states.get(t["state"], 0) + 1
+    console.print(f"study {report['study']} ({report['direction']}): "
+                  + ", ".join(f"{n} {s.lower()}" for s, n in sorted(states.items())))
+    table = Table(title="best trials")
+    for name in ("trial", "value", "success", "lap", "parameters", "run"):
+        table.add_column(name)
+    for t in report["best"]:
+        table.add_row(str(t["number"]), fmt(t["value"], ".4g"),
+                      fmt(t["success_rate_pct"], ".0f", " %"), fmt(t["avg_lap_time"], ".2f"),
+                      ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                for k, v in t["params"].items()), str(t["run_dir"]))
+    console.print(table)
+    if report["importances"]:
+        console.print("parameter importances: " + ", ".join(
+            f"{k} {v:.2f}" for k, v in report["importances"].items()))
+
+
 @app.command("plot")
 def plot_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory (TensorBoard logs in it).")],
