@@ -219,51 +219,67 @@ class NullVecEnv(VecEnv):
 
 
 def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> dict[str, Any]:
-    """PPO env-steps/s on ``backend`` and on the null env, training defaults."""
+    """PPO env-steps/s with today's training defaults (``env_steps_per_s``), with the
+    previous defaults -- 1 torch thread, float32 -- (``baseline_env_steps_per_s``), and with
+    today's defaults on the null env, all in one process, alternated repeat by repeat so a
+    change of load on the machine hits every one."""
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
     from . import make_env
     from .config import TrainConfig
-    from .policies.ppo import build_ppo
+    from .policies.ppo import build_ppo, resolve_precision
     from .policies.vecenv import RaceVecEnv
 
-    train = TrainConfig()
-    if train.torch_threads:
-        torch.set_num_threads(train.torch_threads)
-    steps = train.n_steps * train.num_envs * rollouts
+    today = TrainConfig()
+    baseline = TrainConfig(torch_threads=1, precision="float32")
+    steps = today.n_steps * today.num_envs * rollouts
 
-    def build(venv):
-        venv = VecNormalize(venv, norm_obs=train.normalize_obs, norm_reward=False)
-        model = build_ppo(venv, train)
+    def threads(train: TrainConfig) -> int:
+        return train.torch_threads or torch.get_num_threads()
+
+    def venv():
+        return RaceVecEnv(make_env(backend, "circle-8", num_envs=today.num_envs, seed=0,
+                                   random_start_gate=True))
+
+    def build(env, train: TrainConfig):
+        torch.set_num_threads(threads(train))
+        env = VecNormalize(env, norm_obs=train.normalize_obs, norm_reward=False)
+        model = build_ppo(env, train)
         model.learn(train.n_steps * train.num_envs)  # warm-up
-        return model
+        return model, train
 
-    models = {
-        "env": build(RaceVecEnv(make_env(backend, "circle-8", num_envs=train.num_envs, seed=0,
-                                         random_start_gate=True))),
-        "null": build(NullVecEnv(train.num_envs)),
-    }
-    # Alternate the two, repeat by repeat, so a change of load on the machine hits both.
-    rates: dict[str, list[float]] = {"env": [], "null": []}
+    models = {"env": build(venv(), today), "baseline": build(venv(), baseline),
+              "null": build(NullVecEnv(today.num_envs), today)}
+    rates: dict[str, list[float]] = {key: [] for key in models}
+    env_share: list[float] = []
     for _ in range(repeats):
-        for key, model in models.items():
+        for key, (model, train) in models.items():
+            torch.set_num_threads(threads(train))
             start = time.perf_counter()
             model.learn(steps, reset_num_timesteps=False)
             rates[key].append(steps / (time.perf_counter() - start))
-    for model in models.values():
+    for model, _ in models.values():
         model.get_env().close()
-    env_rate, null_rate = statistics.median(rates["env"]), statistics.median(rates["null"])
+    rate = {key: statistics.median(values) for key, values in rates.items()}
+    # the share of wall time the env's own stepping takes: 1 - (time on the null env /
+    # time on the real env), at today's defaults
+    env_share = 1.0 - rate["env"] / rate["null"]
     return {
         "backend": backend,
-        "num_envs": train.num_envs,
-        "n_steps": train.n_steps,
-        "batch_size": train.batch_size,
-        "n_epochs": train.n_epochs,
-        "torch_threads": torch.get_num_threads(),
-        "env_steps_per_s": env_rate,
-        "null_env_steps_per_s": null_rate,
-        "ratio": env_rate / null_rate,
+        "num_envs": today.num_envs,
+        "n_steps": today.n_steps,
+        "batch_size": today.batch_size,
+        "n_epochs": today.n_epochs,
+        "torch_threads": threads(today),
+        "precision": resolve_precision(today.precision),
+        "env_steps_per_s": rate["env"],
+        "baseline": {"torch_threads": 1, "precision": "float32"},
+        "baseline_env_steps_per_s": rate["baseline"],
+        "speedup": rate["env"] / rate["baseline"],
+        "null_env_steps_per_s": rate["null"],
+        "ratio": rate["env"] / rate["null"],
+        "env_time_share": env_share,
     }
 
 
@@ -303,7 +319,8 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
         report["sb3"] = bench_sb3(repeats=repeats)
         if progress:
             s = report["sb3"]
-            progress(f"sb3 ppo   {s['backend']} {s['env_steps_per_s']:,.0f} env-steps/s, null env "
+            progress(f"sb3 ppo   {s['backend']} {s['env_steps_per_s']:,.0f} env-steps/s "
+                     f"(previous defaults {s['baseline_env_steps_per_s']:,.0f}), null env "
                      f"{s['null_env_steps_per_s']:,.0f} ({100 * s['ratio']:.0f} %)")
     report["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return report
@@ -351,6 +368,10 @@ def targets(report: dict[str, Any]) -> list[tuple[str, float | None, float, bool
     if "sb3" in report:
         r = report["sb3"]["ratio"]
         out.append(("sb3 ppo on mujoco env vs null env", r, 0.8, r >= 0.8))
+        if "speedup" in report["sb3"]:
+            r = report["sb3"]["speedup"]
+            out.append(("sb3 ppo, today's defaults vs the previous (1 thread, float32)", r,
+                        2.0, r >= 2.0))
     return out
 
 

@@ -77,7 +77,14 @@ class TrainConfig(BaseModel):
     )
     clip_obs: float = Field(10.0, gt=0, le=1000, description="Clip of normalized observations.")
     torch_threads: int = Field(
-        1, ge=0, le=256, description="Torch CPU threads (0: torch's default)."
+        2, ge=0, le=256, description="Torch CPU threads (0: torch's default). Benchmark "
+        "configs that must reproduce bit for bit pin 1 (their recorded runs used 1)."
+    )
+    precision: Literal["auto", "float32", "bfloat16"] = Field(
+        "auto", description="Arithmetic of the policy's hidden layers: 'bfloat16' (CPU "
+        "autocast; heads, losses and Adam stay float32), 'float32', or 'auto' (bfloat16 "
+        "where the CPU has native support, AMX or AVX512-BF16). Reproducible configs pin "
+        "'float32'."
     )
 
     # The run directory.

@@ -1,8 +1,87 @@
-"""The PPO builder and its learning-rate schedule (a factor the curriculum can lower)."""
+"""The PPO builder, its learning-rate schedule (a factor the curriculum can lower) and the
+bfloat16 trunk.
+
+``precision = "bfloat16"`` runs the matrix products of the policy's and value function's
+hidden layers (the MLP trunk, where nearly all of the update's arithmetic is) under CPU
+autocast in bfloat16 during the PPO update; activations, the action and value heads, the
+log-probabilities, the losses, Adam and the rollout's forward passes stay float32.
+On a CPU with AMX or AVX512-BF16 a minibatch update of the default [256, 256] network
+is about 2x faster (docs/results.md, "Training throughput"); elsewhere bfloat16 is
+emulated and slower, so ``"auto"`` picks it only where oneDNN supports it natively.
+"""
 
 from __future__ import annotations
 
 from typing import Any
+
+from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.torch_layers import MlpExtractor
+
+
+def bf16_supported() -> bool:
+    """Whether this CPU runs bfloat16 matrix products natively (AMX / AVX512-BF16)."""
+    import torch
+
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def resolve_precision(precision: str) -> str:
+    """``"auto"`` -> ``"bfloat16"`` where supported natively, else ``"float32"``."""
+    if precision == "auto":
+        return "bfloat16" if bf16_supported() else "float32"
+    return precision
+
+
+def _float_output(module, inputs, output):
+    return output.float()
+
+
+class Bf16MlpExtractor(MlpExtractor):
+    """``MlpExtractor`` whose hidden layers' matrix products run in bfloat16 autocast. Each
+    Linear's output is cast back to float32 (a forward hook, so the module tree and the
+    parameter names stay those of the float32 extractor): the activations run in float32,
+    where oneDNN's tanh is about 4x faster than in bfloat16, and the latents the heads see
+    are float32."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        import torch
+
+        super().__init__(*args, **kwargs)
+        for net in (self.policy_net, self.value_net):
+            for layer in net:
+                if isinstance(layer, torch.nn.Linear):
+                    layer.register_forward_hook(_float_output)
+
+    def forward(self, features):
+        return self.forward_actor(features), self.forward_critic(features)
+
+    # Only where gradients flow (the update's minibatches of thousands): the rollout's
+    # batches of num_envs rows stay float32, where autocast's per-call weight casts would
+    # cost more than the bfloat16 product saves.
+    def forward_actor(self, features):
+        import torch
+
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=torch.is_grad_enabled()):
+            return self.policy_net(features).float()
+
+    def forward_critic(self, features):
+        import torch
+
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=torch.is_grad_enabled()):
+            return self.value_net(features).float()
+
+
+class Bf16ActorCriticPolicy(ActorCriticPolicy):
+    """SB3's MLP actor-critic with the bfloat16 trunk (same parameters, same names, so
+    checkpoints and exporters read it as the float32 policy)."""
+
+    def _build_mlp_extractor(self) -> None:
+        self.mlp_extractor = Bf16MlpExtractor(self.features_dim, net_arch=self.net_arch,
+                                              activation_fn=self.activation_fn,
+                                              device=self.device)
 
 
 class ScaledSchedule:
@@ -40,8 +119,9 @@ def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None) -> Any:
 
     activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[train.activation]
     schedule = ScaledSchedule(train.learning_rate, train.lr_schedule)
+    precision = resolve_precision(getattr(train, "precision", "float32"))
     return PPO(
-        "MlpPolicy",
+        Bf16ActorCriticPolicy if precision == "bfloat16" else "MlpPolicy",
         venv,
         learning_rate=schedule,
         n_steps=train.n_steps,
