@@ -84,6 +84,13 @@ class DroneParams(BaseModel):
         description="Keep torque authority when motors saturate by shifting the collective "
         "thrust (and then shrinking yaw, then roll and pitch) instead of clipping each motor.",
     )
+    motor_model: Literal["thrust", "rotor_speed"] = Field(
+        default="thrust",
+        description="What the motor lag acts on. 'thrust': each motor's thrust follows its "
+        "setpoint first-order. 'rotor_speed': its rotor speed does (thrust ~ speed^2: the "
+        "normalized speed sqrt(f / f_max) follows sqrt(setpoint / f_max)), as propellers do; "
+        "a throttle cut then loses thrust faster at first and slower near idle.",
+    )
 
     # --- command path and rate loop -------------------------------------------------------
     command_latency: float = Field(
@@ -211,7 +218,7 @@ class DroneParams(BaseModel):
         if any(self.drag_linear) or any(self.drag_quadratic):
             on.append("drag")
         if self.motor_time_constant > 0 or self.motor_time_constant_falling > 0:
-            on.append("motor lag")
+            on.append("motor lag" if self.motor_model == "thrust" else "rotor-speed lag")
         if self.idle_thrust_fraction > 0:
             on.append("idle thrust")
         if self.command_latency > 0 or self.thrust_delay > 0:

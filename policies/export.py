@@ -85,6 +85,12 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
                 "observation": env.get("observation", "race39"),
                 "backend": train.get("backend"), "track": train.get("track"),
                 "seed": train.get("seed")}
+        if train.get("track") == "generated":  # what eval --tracks must keep clear of
+            from icarus.config import TracksConfig
+
+            tracks = TracksConfig.model_validate(data.get("tracks", {}))
+            meta.update(track_seeds=list(tracks.seeds),
+                        generator=tracks.generator.model_dump())
         if train.get("normalize_obs", True) and not stats.is_file():
             raise IcarusUserError(
                 f"{model}: its run ({config}) trained with normalize_obs = true, but "

@@ -68,6 +68,26 @@ def test_motor_step_reaches_63_percent_at_its_time_constant(direction):
     assert fraction == pytest.approx(1 - np.exp(-1), abs=1e-12)
 
 
+@pytest.mark.parametrize("direction", ["up", "down"])
+def test_rotor_speed_motors_lag_the_speed_and_thrust_goes_with_its_square(direction):
+    """motor_model = "rotor_speed": the normalized rotor speed sqrt(f / f_max) reaches
+    63.2 % of its change at the time constant, so a cut to zero leaves exp(-2) = 13.5 % of
+    the hover thrust after tau (the thrust model leaves exp(-1) = 36.8 %)."""
+    tau = 0.03
+    dyn = DroneDynamics(_drone(motor_time_constant=tau, motor_model="rotor_speed"), 1, DT)
+    f_max = RACER.max_motor_thrust
+    s0 = np.sqrt(dyn.motor_thrust[0, 0] / f_max)
+    target = 1.0 if direction == "up" else 0.0
+    thrust_cmd = RACER.max_collective_accel if direction == "up" else 0.0
+    for _ in range(int(round(tau / DT))):
+        dyn.step_motors(np.array([[thrust_cmd, 0, 0, 0]]), np.zeros((1, 3)))
+    s = np.sqrt(dyn.motor_thrust[0, 0] / f_max)
+    assert (s - s0) / (target - s0) == pytest.approx(1 - np.exp(-1), abs=1e-12)
+    if direction == "down":
+        assert dyn.motor_thrust[0, 0] / (s0 ** 2 * f_max) == pytest.approx(np.exp(-2), abs=1e-12)
+    assert "rotor-speed lag" in _drone(motor_time_constant=tau, motor_model="rotor_speed").effects()
+
+
 def test_motor_lag_down_defaults_to_up():
     assert _drone(motor_time_constant=0.03).motor_time_constant_falling == 0.03
 

@@ -42,6 +42,7 @@ class DroneBatch:
     drag_quadratic: np.ndarray  # (N, 3) 1/m, body frame, mass-normalized
     rate_controller: str = "first_order"
     airmode: bool = False
+    motor_model: str = "thrust"
 
     @classmethod
     def from_params(cls, params: DroneParams, num: int) -> DroneBatch:
@@ -76,6 +77,7 @@ class DroneBatch:
             drag_quadratic=axes(params.drag_quadratic),
             rate_controller=params.rate_controller,
             airmode=params.airmode,
+            motor_model=params.motor_model,
         )
 
     @property

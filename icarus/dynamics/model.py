@@ -60,6 +60,9 @@ class DroneDynamics:
         self._hover_motor = np.empty((num_envs, 4))
         self._set_hover(np.arange(num_envs))
         self.motor_thrust = self._hover_motor.copy()
+        # the rotor-speed model lags the normalized rotor speed sqrt(f / f_max) instead
+        self.rotor_speed = b.motor_model == "rotor_speed"
+        self.motor_speed = np.sqrt(self.motor_thrust / b.max_motor_thrust)
         idle_command = np.zeros((num_envs, 4))
         idle_command[:, 0] = GRAVITY
         self.queue = CommandQueue(delay_steps(b.thrust_latency, dt),
@@ -97,6 +100,8 @@ class DroneDynamics:
         if refresh:
             self.refresh(env_ids)
         self.motor_thrust[env_ids] = self._hover_motor[env_ids]
+        self.motor_speed[env_ids] = np.sqrt(self._hover_motor[env_ids]
+                                            / self.batch.max_motor_thrust[env_ids])
         self.queue.reset(env_ids)
         if self.rate_loop is not None:
             omega = 0.0 if omega_body is None else omega_body
@@ -136,7 +141,12 @@ class DroneDynamics:
         if self.queue.active:
             command = self.queue.push_pop(command)
         setpoint = self.motor_setpoints(command, omega_body)
-        if self.lagged:
+        if self.lagged and self.rotor_speed:
+            f_max = self.batch.max_motor_thrust
+            motor_step(self.motor_speed, np.sqrt(setpoint / f_max), self._alpha_up,
+                       self._alpha_down)
+            self.motor_thrust[:] = f_max * self.motor_speed ** 2
+        elif self.lagged:
             motor_step(self.motor_thrust, setpoint, self._alpha_up, self._alpha_down)
         else:
             self.motor_thrust[:] = setpoint

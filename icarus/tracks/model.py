@@ -168,7 +168,8 @@ class Track(BaseModel):
     def transformed(self, translation: Vec3 = (0.0, 0.0, 0.0), yaw: float = 0.0,
                     name: str | None = None) -> Track:
         """The same course turned by ``yaw`` about the world z axis through the origin, then
-        moved by ``translation``; the arena is the bounding box of the turned arena."""
+        moved by ``translation``; the arena is the bounding box of the turned arena (moved
+        up, it still reaches down to where it did: the ground does not move)."""
         c, s = math.cos(yaw), math.sin(yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         shift = np.asarray(translation, dtype=np.float64)
@@ -182,12 +183,14 @@ class Track(BaseModel):
         box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
                         for z in (lo[2], hi[2])])
         moved = box @ rot.T + shift
+        low, high = moved.min(axis=0), moved.max(axis=0)
+        # the ground stays where it is: a course moved up keeps the air below it
+        low[2], high[2] = min(lo[2], low[2]), max(hi[2], high[2])
         return Track(
             name=name or f"{self.name}-moved", description=self.description, task=self.task,
             gates=gates, start_position=move(self.start_position),
             start_yaw=self.start_yaw + yaw, laps=self.laps,
-            arena_min=tuple(float(v) for v in moved.min(axis=0)),
-            arena_max=tuple(float(v) for v in moved.max(axis=0)),
+            arena_min=tuple(float(v) for v in low), arena_max=tuple(float(v) for v in high),
         )
 
     def to_toml(self) -> str:

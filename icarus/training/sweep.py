@@ -21,7 +21,9 @@ base every trial starts from) plus a ``[sweep]`` table::
 Storage: a journal file ``DIR/journal.log`` by default (no server; processes on one
 machine share it through file locks), or any Optuna storage URL (``--storage
 postgresql+psycopg2://user@host/db``: the same command on another machine joins the
-study). ``--jobs J`` runs J worker processes here. The study stops taking new trials at
+study). ``--jobs J`` runs J worker processes here (each with ``cores // J`` torch
+threads unless the sweep file sets ``train.torch_threads``: more threads than cores spin
+against each other). The study stops taking new trials at
 ``--trials N`` (completed + pruned + running), counted across every worker and machine.
 
 Trial ``k`` trains in ``DIR/trial-k`` (config, checkpoints, pilot.npz, eval.json: ``icarus
@@ -357,12 +359,16 @@ def _started(study: Any, before: int | None = None) -> int:
 
 
 def worker(sweep_file: Path, out: Path, trials: int, storage_url: str | None,
-           study_name: str | None) -> None:
+           study_name: str | None, jobs: int = 1) -> None:
     """One worker: take trials until the study has ``trials`` started (across workers)."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sweep, base = load_sweep(sweep_file)
+    if jobs > 1 and "torch_threads" not in base.get("train", {}) and \
+            "train.torch_threads" not in sweep.space:
+        # J workers share the cores: torch threads beyond them spin against each other
+        base.setdefault("train", {})["torch_threads"] = max(1, (os.cpu_count() or 1) // jobs)
     storage = storage_of(out, storage_url)
     study = _study(sweep, storage, study_name)
     objective = _objective(sweep, base, out, trials)
@@ -391,7 +397,7 @@ def run_sweep(sweep_file: Path, out: Path, trials: int, jobs: int = 1,
     else:
         ctx = mp.get_context("spawn")
         procs = [ctx.Process(target=worker, args=(sweep_file, out, trials, storage_url,
-                                                  study_name)) for _ in range(jobs)]
+                                                  study_name, jobs)) for _ in range(jobs)]
         for p in procs:
             p.start()
         for p in procs:
