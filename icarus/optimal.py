@@ -226,6 +226,21 @@ def _gate_constraints(opti, p_k, v_k, gate, margin: float, forward: bool = True)
         opti.subject_to(ca.mtimes(normal, v_k) >= 0.1)
 
 
+def _course_constraints(opti, X, T, gates: list, nodes: int, floor: float, margin: float,
+                        stop_at_end: bool) -> None:
+    """What both models share: the ground at every node, no vanishing interval, each gate
+    passed inside its opening at its segment's last node (and a stop, if asked)."""
+    opti.subject_to(X[2, :] >= floor)
+    opti.subject_to(T >= MIN_DT * nodes)
+    last = len(gates) - 1
+    for s, gate in enumerate(gates):
+        k = (s + 1) * nodes
+        _gate_constraints(opti, X[0:3, k], X[3:6, k], gate, margin,
+                          forward=not (stop_at_end and s == last))
+    if stop_at_end:
+        opti.subject_to(X[3:6, last * nodes + nodes] == 0)
+
+
 def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12,
          model: Literal["quadrotor", "point_mass"] = "quadrotor", gate_margin: float = 0.1,
          gravity: float = GRAVITY, stop_at_end: bool = False, max_iter: int = 3000,
@@ -261,15 +276,8 @@ def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12
             opti.subject_to(X[:, k + 1] == _rk4(f, X[:, k], U[:, k], T[s] / N))
     thrust_vec = U + ca.repmat(ca.DM([0.0, 0.0, gravity]), 1, K)
     opti.subject_to(ca.sum1(thrust_vec ** 2) <= a_max ** 2)
-    opti.subject_to(X[2, :] >= floor)
-    opti.subject_to(T >= MIN_DT * N)
     opti.subject_to(X[:, 0] == np.concatenate([track.start_position, np.zeros(3)]))
-    for s, gate in enumerate(gates):
-        k = (s + 1) * N
-        _gate_constraints(opti, X[0:3, k], X[3:6, k], gate, gate_margin,
-                          forward=not (stop_at_end and s == S - 1))
-    if stop_at_end:
-        opti.subject_to(X[3:6, K] == 0)
+    _course_constraints(opti, X, T, gates, N, floor, gate_margin, stop_at_end)
     opti.minimize(ca.sum1(T) + 1e-4 * ca.sumsqr(U[:, 1:] - U[:, :-1]) / a_max ** 2)
     opti.set_initial(X, np.hstack([pos0, vel0]).T)
     opti.set_initial(T, times0)
@@ -301,18 +309,11 @@ def plan(track: str | Track, drone: str | DroneParams = "racer", nodes: int = 12
             opti.subject_to(opti.bounded(-max_rate, cmd - X[10:13, k] + X[10:13, k + 1],
                                          max_rate))
     opti.subject_to(opti.bounded(f_min, U, f_max))
-    opti.subject_to(X[2, :] >= floor)
-    opti.subject_to(T >= MIN_DT * N)
     yaw0 = track.start_yaw
     q0 = [math.cos(yaw0 / 2), 0.0, 0.0, math.sin(yaw0 / 2)]
     opti.subject_to(X[:, 0] == np.concatenate([track.start_position, np.zeros(3), q0,
                                                np.zeros(3)]))
-    for s, gate in enumerate(gates):
-        k = (s + 1) * N
-        _gate_constraints(opti, X[0:3, k], X[3:6, k], gate, gate_margin,
-                          forward=not (stop_at_end and s == S - 1))
-    if stop_at_end:
-        opti.subject_to(X[3:6, K] == 0)
+    _course_constraints(opti, X, T, gates, N, floor, gate_margin, stop_at_end)
     opti.minimize(ca.sum1(T) + 1e-4 * ca.sumsqr(U[:, 1:] - U[:, :-1]) / f_max ** 2)
     q_guess = _attitude_guess(pm_x[3:6].T, pm_u.T, gravity, yaw0)
     opti.set_initial(X, np.vstack([pm_x, q_guess.T, np.zeros((3, K + 1))]))
