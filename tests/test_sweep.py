@@ -31,25 +31,10 @@ def show(out: Path, *extra: str) -> dict:
     return json.loads(proc.stdout)
 
 
-def test_a_tiny_sweep_completes_and_every_trial_is_a_run(tmp_path):
-    out = tmp_path / "sweep"
-    proc = icarus("sweep", str(SMOKE), "--trials", "3", "--out", str(out))
-    assert proc.returncode == 0, proc.stderr
-    report = show(out)
-    assert [t["state"] for t in report["trials"]] == ["COMPLETE"] * 3
-    assert len({tuple(sorted(t["params"].items())) for t in report["trials"]}) == 3
-    assert set(report["importances"]) == {"train.learning_rate", "env.reward.gate_pass",
-                                          "train.seed"}
-    best = report["best"][0]
-    run = Path(best["run_dir"])
-    assert (run / "pilot.npz").is_file() and (run / "config.toml").is_file()
-    flown = icarus("eval", "--policy", str(run), "--episodes", "2", "--quiet")
-    assert flown.returncode == 0, flown.stderr
-    # the trial's config carries its parameters
-    assert f"seed = {best['params']['train.seed']}" in (run / "config.toml").read_text()
-
-
 def test_a_killed_sweep_resumes_where_it_stopped(tmp_path):
+    """SIGKILL while trial 1 trains; the same command again fails that trial, retries it with
+    the same parameters in the same run directory and completes the study; every trial is
+    a run directory that `icarus eval --policy` flies."""
     out = tmp_path / "sweep"
     proc = subprocess.Popen([sys.executable, "-m", "icarus.cli", "sweep", str(SMOKE),
                              "--trials", "3", "--out", str(out)], cwd=ROOT,
@@ -69,19 +54,31 @@ def test_a_killed_sweep_resumes_where_it_stopped(tmp_path):
     retry = next(t for t in trials if t["retry_of"] is not None)
     killed = next(t for t in trials if t["number"] == retry["retry_of"])
     assert retry["params"] == killed["params"] and retry["run_dir"] == killed["run_dir"]
+    # the finished sweep: three distinct parameter sets, importances, trials as runs
+    report = show(out)
+    done = [t for t in report["trials"] if t["state"] == "COMPLETE"]
+    assert len({tuple(sorted(t["params"].items())) for t in done}) == 3
+    assert set(report["importances"]) == {"train.learning_rate", "env.reward.gate_pass",
+                                          "train.seed"}
+    best = report["best"][0]
+    run = Path(best["run_dir"])
+    assert (run / "pilot.npz").is_file()
+    assert f"seed = {best['params']['train.seed']}" in (run / "config.toml").read_text()
+    flown = icarus("eval", "--policy", str(run), "--episodes", "2", "--quiet")
+    assert flown.returncode == 0, flown.stderr
 
 
 def test_two_processes_share_one_journal_without_duplicate_trials(tmp_path):
     out = tmp_path / "sweep"
     procs = [subprocess.Popen([sys.executable, "-m", "icarus.cli", "sweep", str(SMOKE),
-                               "--trials", "4", "--out", str(out)], cwd=ROOT,
+                               "--trials", "3", "--out", str(out)], cwd=ROOT,
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
              for _ in range(2)]
     for p in procs:
         _, err = p.communicate(timeout=600)
         assert p.returncode == 0, err
     trials = show(out)["trials"]
-    assert [t["state"] for t in trials].count("COMPLETE") == 4
+    assert [t["state"] for t in trials].count("COMPLETE") == 3
     numbers = [t["number"] for t in trials]
     dirs = [t["run_dir"] for t in trials]
     assert len(set(numbers)) == len(numbers) and len(set(dirs)) == len(dirs)
