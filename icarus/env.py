@@ -33,12 +33,20 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from .camera import CameraConfig, corner_features
 from .control import action_to_command, check_actions_finite
 from .drone import PRESETS, DroneParams, resolve_drone
 from .dynamics import DroneBatch, DroneDynamics
 from .dynamics.randomize import RandomizeConfig, draw
 from .errors import IcarusUserError, format_validation_error
-from .observation import LOOKAHEAD_GATES, OBS_DIM, build_observation, gate_frame_view
+from .observation import (
+    DEPLOYABLE_GATES,
+    DEPLOYABLE_LAYOUT,
+    LOOKAHEAD_GATES,
+    build_observation,
+    gate_frame_view,
+    layout_of,
+)
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events, lookahead_gates
 from .reward import RewardConfig, RewardShaper, progress_potential
 from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
@@ -76,12 +84,17 @@ class EnvConfig(BaseModel):
     )
     imu_accel_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, m/s^2.")
     imu_gyro_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, rad/s.")
-    observation: Literal["race39", "gate_frame"] = Field(
+    observation: Literal["race39", "gate_frame", "deployable"] = Field(
         "race39",
-        description="Observation layout (both 39-D, same slots): 'race39' has world position, "
-        "velocity and yaw; 'gate_frame' the same slots in a frame on the last passed gate "
-        "(or the start pose): no absolute position or heading, altitude kept (the ground "
-        "is an obstacle). See docs/observation.md.",
+        description="Observation layout: 'race39' (39-D) has world position, velocity and "
+        "yaw; 'gate_frame' the same slots in a frame on the last passed gate (or the start "
+        "pose): no absolute position or heading, altitude kept (the ground is an obstacle); "
+        "'deployable' (62-D) what a pilot without pose gets: IMU, last action, race status "
+        "and the camera's gate corners ([env.camera]). See docs/observation.md.",
+    )
+    camera: CameraConfig = Field(
+        default_factory=CameraConfig,
+        description="The camera of the deployable observation (icarus.camera).",
     )
     hover_tolerance: float = Field(
         0.3, gt=0, allow_inf_nan=False,
@@ -170,7 +183,9 @@ class DroneRacingEnv(VectorEnv):
         self.substeps = self.config.physics_hz // self.config.control_hz
         self.max_steps = int(round(self.config.episode_time * self.config.control_hz))
 
-        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.obs_layout, self.obs_dim = layout_of(self.config.observation)
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,),
+                                                       np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -187,7 +202,10 @@ class DroneRacingEnv(VectorEnv):
                                 (self.num_envs, 1))  # (N, 2): accelerometer, gyro
         self._imu_bias = np.zeros((self.num_envs, 6))  # accelerometer xyz, gyro xyz
         self._seed_streams(seed)
-        self._obs = np.zeros((n, OBS_DIM), dtype=np.float32)
+        self._obs = np.zeros((n, self.obs_dim), dtype=np.float32)
+        self._last_action = np.zeros((n, 4))
+        if self.config.observation == "deployable":
+            self._init_camera()
         self._state = DroneState.zeros(n)
         self._specific_force = np.zeros((n, 3))  # body frame, the IMU's accelerometer
         self._steps = np.zeros(n, dtype=np.int64)
@@ -278,6 +296,7 @@ class DroneRacingEnv(VectorEnv):
                 "[thrust, roll rate, pitch rate, yaw rate] row per env"
             )
         check_actions_finite(actions)
+        self._last_action[:] = actions
         prev = self._state
         self.physics_step(action_to_command(actions, self.drone_batch))
         state = self.physics_state()
@@ -394,12 +413,14 @@ class DroneRacingEnv(VectorEnv):
     def _seed_streams(self, seed: int | None) -> None:
         """One generator per random source, so turning one on leaves the others unchanged:
         start poses (``_rng``, seeded as it always was), sensor noise (``_sensor_rng``), the
-        randomization draws (``_drone_rng``), the backend's own (``backend_rng``) and the
-        tracks of a track source that draws (``_track_rng``)."""
+        randomization draws (``_drone_rng``), the backend's own (``backend_rng``), the
+        tracks of a track source that draws (``_track_rng``) and the camera's pixel noise and
+        dropouts (``_camera_rng``)."""
         self._seed = seed
         self._rng = np.random.default_rng(seed)
-        sensor, drone, backend, tracks = np.random.SeedSequence(seed).spawn(4)
+        sensor, drone, backend, tracks, camera = np.random.SeedSequence(seed).spawn(5)
         self._track_rng = np.random.default_rng(tracks)
+        self._camera_rng = np.random.default_rng(camera)
         self._sensor_rng = np.random.default_rng(sensor)
         self._drone_rng = np.random.default_rng(drone)
         #: The backend's own random stream (a simulator with its own noise seeds from it:
@@ -554,6 +575,10 @@ class DroneRacingEnv(VectorEnv):
         self._start_index[ids] = course_index
         self._gate_speed_sum[ids] = 0.0
         self.shaper.reset(ids)
+        self._last_action[ids] = 0.0
+        if self.config.observation == "deployable":
+            self._shown[ids] = 0.0
+            self._shown_age[ids] = 0.0
         self._potential[ids] = progress_potential(
             start.position, ta.centers[ids, target], ta.normals[ids, target],
             self.config.reward.progress_mode,
@@ -581,12 +606,15 @@ class DroneRacingEnv(VectorEnv):
         course_index, steps = self._course_index[rows], self._steps[rows]
         ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
                                 LOOKAHEAD_GATES)
+        if cfg.observation == "deployable":
+            return self._observe_deployable(ids, rows, s, rotmat, specific_force, gyro,
+                                            course_index, steps)
         position, velocity = s.position, s.velocity
         rpy = quat_to_euler(s.quaternion) if rpy is None else rpy
         if cfg.observation == "gate_frame":
             position, velocity, rpy = gate_frame_view(
                 position, velocity, rpy, *self._frames(rows, course_index))
-        out = self._obs if ids is None else np.empty((ids.size, OBS_DIM), dtype=np.float32)
+        out = self._obs if ids is None else np.empty((ids.size, self.obs_dim), dtype=np.float32)
         build_observation(
             out,
             position=position,
@@ -602,6 +630,64 @@ class DroneRacingEnv(VectorEnv):
             time_fraction=np.minimum(steps / self.max_steps, 1.0),
             target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
         )
+        if ids is not None:
+            self._obs[ids] = out
+        return self._obs
+
+    # --- the deployable observation's camera ------------------------------------------------
+
+    def _init_camera(self) -> None:
+        """Frames at the camera rate, held between frames, shown ``latency`` after capture
+        (both rounded to control periods; the frame clock restarts with each episode)."""
+        cam, n = self.config.camera, self.num_envs
+        self._camera_latency_steps = int(round(cam.latency * self.config.control_hz))
+        ring = self._camera_latency_steps + 1
+        shape = (n, 2, DEPLOYABLE_GATES, 4, 3)  # current and previous frame
+        self._shown = np.zeros(shape)
+        self._shown_age = np.zeros(n)
+        self._captured = np.zeros((n, ring, DEPLOYABLE_GATES, 4, 3))
+
+    def _frame_step(self, steps: np.ndarray) -> np.ndarray:
+        """Whether a camera frame is captured at each env's control step ``steps``."""
+        rate = self.config.camera.rate_hz / self.config.control_hz
+        return (steps == 0) | (np.floor(steps * rate) > np.floor((steps - 1) * rate))
+
+    def _observe_deployable(self, ids, rows, s, rotmat, specific_force, gyro, course_index,
+                            steps) -> np.ndarray:
+        ta, cam = self.track_batch, self.config.camera
+        ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
+                                DEPLOYABLE_GATES)
+        r = rows[:, None]
+        centers, lat, up = ta.centers[r, ahead], ta.laterals[r, ahead], ta.ups[r, ahead]
+        half = ta.half_size[r, ahead][..., None, None]
+        signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+        corners = (centers[:, :, None] + half * (signs[None, None, :, :1] * lat[:, :, None]
+                                                 + signs[None, None, :, 1:] * up[:, :, None]))
+        rel = corners - s.position[:, None, None, :]
+        body = np.einsum("nji,ngcj->ngci", rotmat, rel)
+        features = corner_features(body, cam, self._camera_rng)  # (n, G, 4, 3)
+        lat_steps = self._camera_latency_steps
+        ring = lat_steps + 1
+        self._captured[rows, steps % ring] = features
+        shown_step = steps - lat_steps
+        new = (shown_step >= 0) & self._frame_step(np.maximum(shown_step, 0))
+        if new.any():
+            got = rows[new]
+            self._shown[got, 1] = self._shown[got, 0]
+            self._shown[got, 0] = self._captured[got, shown_step[new] % ring]
+            self._shown_age[got] = 0.0
+        self._shown_age[rows[~new]] += self.control_dt
+        L = DEPLOYABLE_LAYOUT
+        out = self._obs if ids is None else np.empty((ids.size, self.obs_dim), dtype=np.float32)
+        out[:, L["imu_specific_force"]] = specific_force
+        out[:, L["imu_gyro"]] = gyro
+        out[:, L["last_action"]] = self._last_action[rows]
+        out[:, 10] = np.minimum(course_index / ta.course_length[rows], 1.0)
+        out[:, 11] = np.minimum(steps / self.max_steps, 1.0)
+        out[:, 12] = (course_index % ta.num_gates[rows]) / ta.num_gates[rows]
+        out[:, 13] = self._shown_age[rows] + lat_steps * self.control_dt
+        out[:, 14:38] = self._shown[rows, 0].reshape(len(rows), -1)
+        out[:, 38:62] = self._shown[rows, 1].reshape(len(rows), -1)
         if ids is not None:
             self._obs[ids] = out
         return self._obs

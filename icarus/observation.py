@@ -124,3 +124,45 @@ def gate_frame_view(
     att = rpy.copy()
     att[:, 2] = np.pi - np.mod(np.pi - (rpy[:, 2] - heading), 2 * np.pi)
     return local, vel, att
+
+
+# --- the deployable observation: what a competition pilot gets without pose --------------
+
+DEPLOYABLE_GATES = 2  # gates whose corners the camera features describe
+DEPLOYABLE_LAYOUT: dict[str, slice] = {
+    "imu_specific_force": slice(0, 3),  # body, m/s^2, with the drone's noise and bias
+    "imu_gyro": slice(3, 6),  # body, rad/s
+    "last_action": slice(6, 10),  # the action of the previous step, [-1, 1]
+    "course_progress": slice(10, 11),  # gates passed / course length (the race status)
+    "time_fraction": slice(11, 12),  # elapsed / episode time limit
+    "target_gate_fraction": slice(12, 13),  # active gate index / number of gates
+    "camera_age": slice(13, 14),  # s since the shown frame was captured (latency included)
+    "gate0_corners": slice(14, 26),  # 4 inner corners x (u, v, visible), current frame
+    "gate1_corners": slice(26, 38),
+    "prev_gate0_corners": slice(38, 50),  # the same in the frame before (the history)
+    "prev_gate1_corners": slice(50, 62),
+}
+DEPLOYABLE_DIM = 62
+
+DEPLOYABLE_DESCRIPTION: dict[str, str] = {
+    "imu_specific_force": "accelerometer: specific force, body frame (m/s^2), noisy",
+    "imu_gyro": "gyroscope, body frame (rad/s), noisy",
+    "last_action": "the previous action [thrust, roll, pitch, yaw rate], [-1, 1]",
+    "course_progress": "gate passages so far / course length",
+    "time_fraction": "elapsed time / episode time limit",
+    "target_gate_fraction": "index of the active gate / number of gates",
+    "camera_age": "age of the shown camera frame (s)",
+    **{f"{prefix}gate{k}_corners": f"{'previous' if prefix else 'current'} frame: the four "
+       f"inner corners of gate {k} ahead, (u, v) normalized to [-1, 1] and a visible flag"
+       for prefix in ("", "prev_") for k in range(DEPLOYABLE_GATES)},
+}
+
+#: Observation layouts by name (``[env] observation``); race39 and gate_frame share one.
+LAYOUTS: dict[str, dict[str, slice]] = {"race39": OBS_LAYOUT, "gate_frame": OBS_LAYOUT,
+                                        "deployable": DEPLOYABLE_LAYOUT}
+
+
+def layout_of(observation: str) -> tuple[dict[str, slice], int]:
+    """(layout table, size) of an observation name."""
+    layout = LAYOUTS[observation]
+    return layout, max(s.stop for s in layout.values())

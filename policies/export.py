@@ -27,7 +27,7 @@ import numpy as np
 
 from icarus.drone import DroneParams, resolve_drone
 from icarus.errors import IcarusUserError
-from icarus.observation import OBS_DIM, OBS_LAYOUT
+from icarus.observation import OBS_DIM
 
 FORMAT_VERSION = 1
 
@@ -37,12 +37,15 @@ def interface_meta(drone: str | dict | DroneParams, control_hz: int,
     """What a pilot file promises about its inputs and outputs (``drone``: a preset name, a
     drone file, or the drone's fields as a run's config.toml carries them; ``observation``:
     the env's observation layout, ``[env] observation``)."""
+    from icarus.observation import layout_of
+
     params = resolve_drone(drone)
+    layout, size = layout_of(observation)
     return {
         "format_version": FORMAT_VERSION,
-        "obs_dim": OBS_DIM,
+        "obs_dim": size,
         "action_dim": 4,
-        "obs_layout": {name: [s.start, s.stop] for name, s in OBS_LAYOUT.items()},
+        "obs_layout": {name: [s.start, s.stop] for name, s in layout.items()},
         "observation": observation,
         "action_mapping": {
             "thrust": f"(a0 + 1) / 2 * {params.max_collective_accel:.6g} m/s^2 (mass-normalized)",
@@ -118,10 +121,11 @@ def _torch_actor(npz_path: Path):
         meta = json.loads(str(data["meta"]))
         weights = [data[f"w{i}"] for i in range(meta["layers"])]
         biases = [data[f"b{i}"] for i in range(meta["layers"])]
-        mean = data["obs_mean"] if "obs_mean" in data else np.zeros(OBS_DIM, np.float32)
+        size = int(weights[0].shape[1])  # the observation size the network takes
+        mean = data["obs_mean"] if "obs_mean" in data else np.zeros(size, np.float32)
         var = data["obs_var"] if "obs_var" in data else None
     clip = float(meta.get("clip_obs", 10.0))
-    scale = (np.ones(OBS_DIM, np.float32) if var is None
+    scale = (np.ones(size, np.float32) if var is None
              else 1.0 / np.sqrt(var + meta.get("epsilon", 1e-8))).astype(np.float32)
     activation = torch.nn.Tanh if meta["activation"] == "tanh" else torch.nn.ReLU
 
@@ -167,7 +171,8 @@ def export_onnx(run: Path, out: Path, drone: str | dict = "racer",
         # for a plain MLP it is exact (tests/test_export.py) and needs nothing more
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.onnx.export(
-            actor, (torch.zeros(1, OBS_DIM),), str(partial), input_names=["obs"],
+            actor, (torch.zeros(1, int(meta.get("obs_dim", OBS_DIM))),), str(partial),
+            input_names=["obs"],
             output_names=["action"], dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
             opset_version=17, dynamo=False,
         )

@@ -177,9 +177,7 @@ def pilot_differences(meta: dict[str, Any], env: DroneRacingEnv) -> list[str]:
                    f"observation = {observation!r})")
     layout = meta.get("obs_layout")
     if layout is not None:
-        from icarus.observation import OBS_LAYOUT
-
-        here = {name: [s.start, s.stop] for name, s in OBS_LAYOUT.items()}
+        here = {name: [s.start, s.stop] for name, s in env.obs_layout.items()}
         if {k: list(v) for k, v in layout.items()} != here:
             changed = sorted(set(layout) ^ set(here)
                              | {k for k in set(layout) & set(here) if list(layout[k]) != here[k]})
