@@ -76,6 +76,11 @@ class TrainConfig(BaseModel):
         False, description="VecNormalize's return scaling (the env's own: [env.reward] normalize)."
     )
     clip_obs: float = Field(10.0, gt=0, le=1000, description="Clip of normalized observations.")
+    critic: Literal["same", "privileged"] = Field(
+        "same", description="'privileged': asymmetric actor-critic; the critic also sees the "
+        "true state (the gate-frame 39-D observation, no sensor noise) and the episode's "
+        "randomization draws, the actor only the env's observation (for the deployable "
+        "pilot). The exported pilot is the actor alone.")
     torch_threads: int = Field(
         2, ge=0, le=256, description="Torch CPU threads (0: torch's default). Benchmark "
         "configs that must reproduce bit for bit pin 1 (their recorded runs used 1)."

@@ -215,6 +215,9 @@ class DroneRacingEnv(VectorEnv):
         self._gate_speed_sum = np.zeros(n)
         self._no_normal = np.zeros((n, 3))
         self._rows = np.arange(n)
+        #: Set by a training adapter whose critic sees the privileged state (asymmetric
+        #: actor-critic): ``step`` then also reports ``info["final_privileged"]``.
+        self.emit_privileged = False
         self._track_id = np.zeros(n, dtype=np.int64)
         self._track_level = np.zeros(n, dtype=np.int64)
         self.set_track(track)
@@ -395,6 +398,8 @@ class DroneRacingEnv(VectorEnv):
         if self.randomized:  # the draws of the episode each env flew this step
             info["randomization"] = self.randomization()
         obs = self._observe(rpy=rpy)
+        if self.emit_privileged:  # the critic's view of the state each episode ended in
+            info["final_privileged"] = self.privileged_observation()
         if done.any():
             info["final_obs"] = obs.copy()
             info["_final_obs"] = done.copy()
@@ -633,6 +638,46 @@ class DroneRacingEnv(VectorEnv):
         if ids is not None:
             self._obs[ids] = out
         return self._obs
+
+    def privileged_observation(self) -> np.ndarray:
+        """(N, 39 + D) what a critic may see that a pilot may not: the gate-frame 39-D
+        observation of the true state (no sensor noise) and the episode's randomization
+        draws (D values, fields in sorted order; none without randomization)."""
+        ta, s = self.track_batch, self._state
+        rows = self._rows
+        rotmat = quat_to_rotmat(s.quaternion)
+        course_index, steps = self._course_index, self._steps
+        ahead = lookahead_gates(course_index, ta.course_length, ta.num_gates, LOOKAHEAD_GATES)
+        position, velocity, rpy = gate_frame_view(s.position, s.velocity,
+                                                  quat_to_euler(s.quaternion),
+                                                  *self._frames(rows, course_index))
+        out = np.empty((self.num_envs, 39), dtype=np.float32)
+        build_observation(
+            out, position=position, velocity=velocity, rotmat=rotmat, rpy=rpy,
+            angular_velocity=s.angular_velocity, specific_force_body=self._specific_force,
+            gyro_body=s.angular_velocity,
+            lookahead_offsets=ta.centers[rows[:, None], ahead] - s.position[:, None, :],
+            velocity_world=s.velocity,
+            course_progress=np.minimum(course_index / ta.course_length, 1.0),
+            time_fraction=np.minimum(steps / self.max_steps, 1.0),
+            target_gate_fraction=(course_index % ta.num_gates) / ta.num_gates,
+        )
+        draws = [self._draws[k] for k in sorted(self._draws)]
+        return np.concatenate([out, *draws], axis=1).astype(np.float32) if draws else out
+
+    @property
+    def privileged_dim(self) -> int:
+        """Size of ``privileged_observation``'s rows."""
+        return 39 + self._draw_width()
+
+    def _draw_width(self) -> int:
+        """Values the randomization draws per env (known before the first reset)."""
+        if not self.randomized:
+            return 0
+        probe = draw(self.config.randomize, self.drone, np.random.default_rng(0), 1,
+                     {"imu_accel_noise": self.config.imu_accel_noise,
+                      "imu_gyro_noise": self.config.imu_gyro_noise})
+        return sum(v.shape[1] for v in probe.values())
 
     # --- the deployable observation's camera ------------------------------------------------
 

@@ -210,7 +210,10 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
     info = {"layers": len(linears), "activation": activation, **(meta or {})}
     info["normalized_obs"] = norm.mean is not None
     if norm.mean is not None:
-        arrays["obs_mean"], arrays["obs_var"] = norm.mean, norm.var
+        # an asymmetric critic's runs normalize the privileged block too: the actor takes
+        # only the first inputs
+        size = arrays["w0"].shape[1]
+        arrays["obs_mean"], arrays["obs_var"] = norm.mean[:size], norm.var[:size]
         info.update(clip_obs=norm.clip, epsilon=norm.epsilon)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.npz")

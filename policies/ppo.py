@@ -14,8 +14,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
-from stable_baselines3.common.torch_layers import MlpExtractor
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    FlattenExtractor,
+    MlpExtractor,
+)
 
 
 def bf16_supported() -> bool:
@@ -112,7 +117,72 @@ def install_schedule(model: Any, initial: float, kind: str, factor: float) -> Sc
     return schedule
 
 
-def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None) -> Any:
+class SliceExtractor(BaseFeaturesExtractor):
+    """The first ``size`` values of each observation row (the actor's part of an
+    observation that carries the critic's privileged block after it)."""
+
+    def __init__(self, observation_space: Any, size: int) -> None:
+        super().__init__(observation_space, features_dim=int(size))
+        self.size = int(size)
+
+    def forward(self, observations):
+        return observations[:, :self.size]
+
+
+class AsymmetricMlpExtractor(torch.nn.Module):
+    """Actor and critic MLPs on inputs of different sizes (same attributes as SB3's
+    ``MlpExtractor``, so the exporters read the actor as they always do)."""
+
+    def __init__(self, pi_dim: int, vf_dim: int, net_arch: dict | list, activation_fn) -> None:
+        super().__init__()
+        arch = net_arch if isinstance(net_arch, dict) else {"pi": net_arch, "vf": net_arch}
+
+        def mlp(inputs: int, sizes: list[int]):
+            layers, last = [], inputs
+            for size in sizes:
+                layers += [torch.nn.Linear(last, size), activation_fn()]
+                last = size
+            return torch.nn.Sequential(*layers), last
+
+        self.policy_net, self.latent_dim_pi = mlp(pi_dim, list(arch["pi"]))
+        self.value_net, self.latent_dim_vf = mlp(vf_dim, list(arch["vf"]))
+
+    def forward(self, features):
+        return self.forward_actor(features), self.forward_critic(features)
+
+    def forward_actor(self, features):
+        return self.policy_net(features)
+
+    def forward_critic(self, features):
+        return self.value_net(features)
+
+
+class AsymmetricActorCriticPolicy(ActorCriticPolicy):
+    """Asymmetric actor-critic: the actor sees the first ``actor_dim`` values of each
+    observation (the pilot's observation), the critic all of it (that plus the privileged
+    state and the randomization draws, ``RaceVecEnv(privileged=True)``)."""
+
+    def __init__(self, observation_space, action_space, lr_schedule, actor_dim: int,
+                 **kwargs) -> None:
+        kwargs.update(features_extractor_class=SliceExtractor,
+                      features_extractor_kwargs={"size": int(actor_dim)},
+                      share_features_extractor=False)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+    def make_features_extractor(self):
+        """The actor's slice first; the critic's (not shared) sees the whole row."""
+        if "pi_features_extractor" in self._modules or "features_extractor" in self._modules:
+            return FlattenExtractor(self.observation_space)
+        return super().make_features_extractor()
+
+    def _build_mlp_extractor(self) -> None:
+        self.mlp_extractor = AsymmetricMlpExtractor(
+            self.pi_features_extractor.features_dim, self.vf_features_extractor.features_dim,
+            self.net_arch, self.activation_fn)
+
+
+def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None,
+              actor_dim: int | None = None) -> Any:
     """PPO with an MLP policy ([256, 256] tanh by default) on CPU, from a ``TrainConfig``."""
     import torch
     from stable_baselines3 import PPO
@@ -120,8 +190,12 @@ def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None) -> Any:
     activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[train.activation]
     schedule = ScaledSchedule(train.learning_rate, train.lr_schedule)
     precision = resolve_precision(getattr(train, "precision", "float32"))
+    policy: Any = Bf16ActorCriticPolicy if precision == "bfloat16" else "MlpPolicy"
+    extra: dict[str, Any] = {}
+    if actor_dim is not None:  # asymmetric: float32 (its extractor has no bfloat16 trunk)
+        policy, extra = AsymmetricActorCriticPolicy, {"actor_dim": actor_dim}
     return PPO(
-        Bf16ActorCriticPolicy if precision == "bfloat16" else "MlpPolicy",
+        policy,
         venv,
         learning_rate=schedule,
         n_steps=train.n_steps,
@@ -138,6 +212,7 @@ def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None) -> Any:
             "net_arch": {"pi": list(train.net_arch), "vf": list(train.net_arch)},
             "activation_fn": activation,
             "log_std_init": train.log_std_init,
+            **extra,
         },
         tensorboard_log=tensorboard_log,
         seed=train.seed,

@@ -32,15 +32,32 @@ from icarus.tracks import Track
 class RaceVecEnv(VecEnv):
     """SB3 ``VecEnv`` over one batched ``DroneRacingEnv`` (all drones step together)."""
 
-    def __init__(self, env: DroneRacingEnv):
+    def __init__(self, env: DroneRacingEnv, privileged: bool = False):
+        """``privileged``: each observation row is the env's observation followed by its
+        ``privileged_observation`` (an asymmetric critic reads both, the actor only the
+        first ``env.obs_dim`` values)."""
         self.env = env
+        self.privileged = privileged
+        env.emit_privileged = privileged
         self._actions: np.ndarray | None = None
         n = env.num_envs
         self._episode_return = np.zeros(n)
         self._episode_length = np.zeros(n, dtype=np.int64)
         self._components = {name: np.zeros(n) for name in COMPONENTS}
         self._t0 = time.time()
-        super().__init__(n, env.single_observation_space, env.single_action_space)
+        space = env.single_observation_space
+        if privileged:
+            import gymnasium as gym
+
+            space = gym.spaces.Box(-np.inf, np.inf, (env.obs_dim + env.privileged_dim,),
+                                   np.float32)
+        super().__init__(n, space, env.single_action_space)
+
+    def _with_privileged(self, obs: np.ndarray, privileged: np.ndarray | None = None):
+        if not self.privileged:
+            return obs
+        extra = self.env.privileged_observation() if privileged is None else privileged
+        return np.concatenate([obs, extra], axis=1)
 
     # --- the racing-specific method the curriculum calls --------------------------------
 
@@ -61,6 +78,7 @@ class RaceVecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         seed = self._seeds[0]
         obs, _ = self.env.reset(seed=seed)
+        obs = self._with_privileged(obs)
         self._reset_seeds()
         self._episode_return[:] = 0.0
         self._episode_length[:] = 0
@@ -74,6 +92,9 @@ class RaceVecEnv(VecEnv):
     def step_wait(self):
         obs, reward, terminated, truncated, info = self.env.step(self._actions)
         dones = terminated | truncated
+        obs = self._with_privileged(obs)
+        final = (self._with_privileged(info["final_obs"], info.get("final_privileged"))
+                 if dones.any() else None)
         self._episode_return += reward
         self._episode_length += 1
         for name, value in info["reward_components"].items():
@@ -86,7 +107,7 @@ class RaceVecEnv(VecEnv):
                 gates = int(info["gates_passed"][i])
                 lap = float(info["lap_time"][i])
                 infos[i] = {
-                    "terminal_observation": info["final_obs"][i],
+                    "terminal_observation": final[i],
                     "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
                     "episode": {
                         "r": float(self._episode_return[i]),

@@ -113,3 +113,36 @@ def test_the_same_flight_in_a_moved_and_turned_world_reads_the_same():
     a, b = flight(track), flight(moved)
     assert a.shape == b.shape and (a[:, 14:26] != 0).any()
     assert np.abs(a - b).max() < 1e-4
+
+
+def test_an_asymmetric_actor_critic_trains_and_exports_the_actor_alone(tmp_path):
+    """[train] critic = "privileged": the critic reads the deployable observation, the
+    true gate-frame state and the randomization draws; the pilot file is the actor on the
+    62 deployable values, and eval flies it with the deployable observation."""
+    import json
+
+    from tiny import tiny_config
+    from typer.testing import CliRunner
+
+    from icarus.cli import app
+
+    config = tmp_path / "tiny.toml"
+    text = tiny_config(critic="privileged", eval_episodes=2)
+    config.write_text(text.replace("[env]\n", '[env]\nobservation = "deployable"\n', 1)
+                      + "\n[env.randomize]\nmass = 0.1\n")
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", "--steps", "1024", "--out", str(out),
+                                      "--config", str(config), "--quiet"],
+                                catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    with np.load(out / "pilot.npz") as data:
+        meta = json.loads(str(data["meta"]))
+        assert data["w0"].shape[1] == DEPLOYABLE_DIM and data["obs_mean"].shape == (62,)
+    assert meta["observation"] == "deployable" and meta["obs_dim"] == DEPLOYABLE_DIM
+    from stable_baselines3 import PPO
+
+    model = PPO.load(str(out / "final" / "model.zip"))
+    critic_inputs = model.policy.mlp_extractor.value_net[0].in_features
+    assert critic_inputs == DEPLOYABLE_DIM + 39 + 1  # + the mass draw
+    report = json.loads((out / "eval.json").read_text())
+    assert report["episodes"] == 2

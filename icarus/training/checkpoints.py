@@ -102,8 +102,11 @@ class Run:
         return folder
 
     def pilot_meta(self) -> dict[str, Any]:
+        from ..policies.export import interface_meta
+
         c = self.config
         return {
+            **interface_meta(c.env.drone, c.env.control_hz, c.env.observation),
             "trained_on": self.venv.env_method("track_name")[0],
             "track": self.track_spec(),
             "backend": c.train.backend,

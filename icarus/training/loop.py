@@ -31,7 +31,7 @@ def _make_venv(config: RunConfig, track: str):
     t = config.train
     env = make_env(t.backend, config.track_source(track), num_envs=t.num_envs, seed=t.seed,
                    config=config.env)
-    return RaceVecEnv(env)
+    return RaceVecEnv(env, privileged=t.critic == "privileged")
 
 
 def _check_recipe(config: RunConfig, track: str) -> None:
@@ -102,7 +102,8 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
         install_schedule(model, t.learning_rate, t.lr_schedule,
                          curriculum.lr_factor if curriculum else 1.0)
     else:
-        model = build_ppo(venv, t)
+        actor_dim = run.venv.get_attr("obs_dim")[0] if t.critic == "privileged" else None
+        model = build_ppo(venv, t, actor_dim=actor_dim)
     run.model = model
     # SB3's CSV writer truncates progress.csv: keep the earlier sessions' rows aside and
     # merge them back in front when this session ends.

@@ -43,6 +43,7 @@ import socket
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..errors import IcarusUserError, format_validation_error
@@ -224,6 +225,10 @@ class _SB3Pilot:
         self.model, self.venv = model, venv
 
     def __call__(self, obs):
+        wanted = self.model.observation_space.shape[0]
+        if obs.shape[1] < wanted:  # an asymmetric critic's block: the actor ignores it
+            obs = np.concatenate([obs, np.zeros((obs.shape[0], wanted - obs.shape[1]),
+                                                np.float32)], axis=1)
         if hasattr(self.venv, "normalize_obs"):
             obs = self.venv.normalize_obs(obs)
         action, _ = self.model.predict(obs, deterministic=True)
