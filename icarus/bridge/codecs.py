@@ -1,0 +1,129 @@
+"""Codecs of the competition simulator's own packets (teams' measurements of the 2026 AI
+Grand Prix simulator; second-hand, docs: ../../shared/design/COMPETITION.md).
+
+- **Race status**: the payload of a MAVLink ENCAPSULATED_DATA message, a type byte ``1``
+  then little-endian ``<Q q q I q>``: sim_boot_time_ms, race_start_boot_time_ms,
+  race_finish_time_ns (-1 until finished), active_gate_index, last_gate_race_time.
+- **Camera**: 640x360 JPEG frames on UDP 5600, each sent as chunks; a chunk is a 24-byte
+  little-endian header ``<I H H I I Q>`` (frame_id, chunk_id, total_chunks, jpeg_size,
+  payload_size, sim_time_ns) and ``payload_size`` bytes of the JPEG. Every packet is sent
+  twice, so the receiver de-duplicates by (frame_id, chunk_id); a frame is complete when
+  all its chunks arrived; a newer complete frame makes older incomplete ones lost.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+RACE_STATUS_TYPE = 1
+_RACE = struct.Struct("<BQqqIq")
+_CHUNK = struct.Struct("<IHHIIQ")
+CHUNK_HEADER_SIZE = _CHUNK.size  # 24
+
+
+class PacketError(ValueError):
+    """A packet that does not decode: its size or fields are wrong (the message says how)."""
+
+
+@dataclass(frozen=True)
+class RaceStatus:
+    sim_boot_time_ms: int
+    race_start_boot_time_ms: int
+    race_finish_time_ns: int  # -1 until the race is finished
+    active_gate_index: int
+    last_gate_race_time: int
+
+    @property
+    def finished(self) -> bool:
+        return self.race_finish_time_ns >= 0
+
+    def pack(self) -> bytes:
+        return _RACE.pack(RACE_STATUS_TYPE, self.sim_boot_time_ms, self.race_start_boot_time_ms,
+                          self.race_finish_time_ns, self.active_gate_index,
+                          self.last_gate_race_time)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> RaceStatus:
+        """From an ENCAPSULATED_DATA payload (MAVLink pads it to 253 bytes: the rest is
+        ignored)."""
+        if len(payload) < _RACE.size:
+            raise PacketError(f"race status: {len(payload)} bytes, need {_RACE.size}")
+        kind, *values = _RACE.unpack_from(payload)
+        if kind != RACE_STATUS_TYPE:
+            raise PacketError(f"race status: type byte {kind}, expected {RACE_STATUS_TYPE}")
+        return cls(*values)
+
+
+@dataclass(frozen=True)
+class CameraChunk:
+    frame_id: int
+    chunk_id: int
+    total_chunks: int
+    jpeg_size: int
+    sim_time_ns: int
+    payload: bytes
+
+    def pack(self) -> bytes:
+        return _CHUNK.pack(self.frame_id, self.chunk_id, self.total_chunks, self.jpeg_size,
+                           len(self.payload), self.sim_time_ns) + self.payload
+
+    @classmethod
+    def unpack(cls, packet: bytes) -> CameraChunk:
+        if len(packet) < CHUNK_HEADER_SIZE:
+            raise PacketError(f"camera chunk: {len(packet)} bytes, shorter than its "
+                              f"{CHUNK_HEADER_SIZE}-byte header")
+        frame_id, chunk_id, total, jpeg_size, size, sim_time = _CHUNK.unpack_from(packet)
+        payload = packet[CHUNK_HEADER_SIZE:]
+        if len(payload) != size:
+            raise PacketError(f"camera chunk {frame_id}/{chunk_id}: header says {size} "
+                              f"payload bytes, the packet has {len(payload)}")
+        if total == 0 or chunk_id >= total:
+            raise PacketError(f"camera chunk {frame_id}: chunk {chunk_id} of {total}")
+        return cls(frame_id, chunk_id, total, jpeg_size, sim_time, payload)
+
+
+def split_frame(frame_id: int, jpeg: bytes, sim_time_ns: int, chunk_size: int = 1400
+                ) -> list[CameraChunk]:
+    """A JPEG as the chunks the simulator sends (before it sends each twice)."""
+    parts = [jpeg[i:i + chunk_size] for i in range(0, len(jpeg), chunk_size)] or [b""]
+    return [CameraChunk(frame_id, k, len(parts), len(jpeg), sim_time_ns, part)
+            for k, part in enumerate(parts)]
+
+
+@dataclass
+class FrameAssembler:
+    """Reassembles frames from chunks: duplicates dropped, frames completed in any chunk
+    order, incomplete frames older than a completed one counted lost."""
+
+    frames_completed: int = 0
+    frames_lost: int = 0
+    duplicates: int = 0
+    _pending: dict[int, dict[int, CameraChunk]] = field(default_factory=dict)
+    _newest: int = -1
+
+    def push(self, chunk: CameraChunk) -> tuple[int, int, bytes] | None:
+        """Add a chunk; returns (frame_id, sim_time_ns, jpeg) when it completes a frame."""
+        if chunk.frame_id <= self._newest:
+            if chunk.frame_id not in self._pending:  # its frame is done or given up
+                self.duplicates += 1
+                return None
+        parts = self._pending.setdefault(chunk.frame_id, {})
+        if chunk.chunk_id in parts:
+            self.duplicates += 1
+            return None
+        parts[chunk.chunk_id] = chunk
+        if len(parts) < chunk.total_chunks:
+            return None
+        jpeg = b"".join(parts[k].payload for k in range(chunk.total_chunks))
+        del self._pending[chunk.frame_id]
+        if len(jpeg) != chunk.jpeg_size:
+            self.frames_lost += 1
+            return None
+        older = [f for f in self._pending if f < chunk.frame_id]
+        for f in older:
+            del self._pending[f]
+        self.frames_lost += len(older)
+        self._newest = max(self._newest, chunk.frame_id)
+        self.frames_completed += 1
+        return chunk.frame_id, chunk.sim_time_ns, jpeg
