@@ -24,6 +24,7 @@ contract, which the adapter in ``icarus.policies.vecenv`` relies on.
 
 from __future__ import annotations
 
+import math
 from abc import abstractmethod
 from typing import Any, ClassVar, Literal
 
@@ -164,6 +165,10 @@ class DroneRacingEnv(VectorEnv):
     default_drone: ClassVar[str | None] = None
     #: Conformance checks the backend is known to fail, with the reason (shown, not hidden).
     known_deviations: ClassVar[dict[str, str]] = {}
+    #: A simulator with a fixed step of its own declares its rate here (Hz); the adapter's
+    #: ``physics_step`` then advances it ``native_steps()`` steps per control period, which
+    #: keeps simulated time on the control clock even when the rate does not divide it.
+    native_hz: ClassVar[float | None] = None
 
     def __init__(
         self,
@@ -215,6 +220,7 @@ class DroneRacingEnv(VectorEnv):
         self._gate_speed_sum = np.zeros(n)
         self._no_normal = np.zeros((n, 3))
         self._rows = np.arange(n)
+        self._native_period = 0  # control periods the simulator's own clock has run
         #: Set by a training adapter whose critic sees the privileged state (asymmetric
         #: actor-critic): ``step`` then also reports ``info["final_privileged"]``.
         self.emit_privileged = False
@@ -256,6 +262,19 @@ class DroneRacingEnv(VectorEnv):
 
     def physics_close(self) -> None:
         """Release engine resources (optional)."""
+
+    def native_steps(self) -> int:
+        """How many of the simulator's own steps (``native_hz``) this control period takes:
+        ``floor((k + 1) r) - floor(k r)`` for period ``k`` and ``r = native_hz /
+        control_hz``, so the count alternates (240 Hz under 50 Hz control: 5, 5, 5, 5, 4)
+        and after any number of periods the simulator is less than one of its own steps
+        from the control clock. Call it once per ``physics_step``."""
+        if self.native_hz is None:
+            return self.substeps
+        ratio = self.native_hz / self.config.control_hz
+        k = self._native_period
+        self._native_period += 1
+        return int(math.floor((k + 1) * ratio + 1e-9) - math.floor(k * ratio + 1e-9))
 
     def drone_dynamics(self) -> DroneDynamics:
         """The shared drone model for an engine backend: one instance for every drone,

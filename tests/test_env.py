@@ -288,3 +288,18 @@ def test_the_backend_gets_its_own_seeded_stream():
     assert a.backend_seed == b.backend_seed
     assert a.backend_rng.random() == b.backend_rng.random()
     assert icarus.make_env("mujoco", seed=12).backend_seed != a.backend_seed
+
+
+@pytest.mark.parametrize("native_hz, control_hz", [(240, 50), (500, 50), (1000, 30)])
+def test_a_simulators_own_rate_is_kept_on_the_control_clock(native_hz, control_hz):
+    """native_hz that does not divide the control rate: the steps per period alternate and
+    the simulator never drifts a whole step from the control clock."""
+    env = icarus.make_env("mujoco", "straight-3", num_envs=1, control_hz=control_hz,
+                          physics_hz=control_hz * 10)
+    env.native_hz = native_hz
+    counts = np.array([env.native_steps() for _ in range(3 * control_hz)])
+    assert counts.sum() == 3 * native_hz
+    assert set(counts) <= {native_hz // control_hz, -(-native_hz // control_hz)}
+    elapsed = np.cumsum(counts) / native_hz
+    clock = np.arange(1, counts.size + 1) / control_hz
+    assert np.abs(elapsed - clock).max() < 1.0 / native_hz
