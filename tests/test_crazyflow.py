@@ -77,3 +77,16 @@ def test_the_shipped_crazyflow_pilot_flies_crazyflow():
                                                  drone=drone),
                        lambda env: load_policy("crazyflow-straight3", env), episodes=20, seed=5)
     assert summarize(results, {})["metrics"]["success_rate_pct"] >= 90.0
+
+
+def test_parity_with_mujoco_is_a_figure_not_a_pass_mark_for_a_simulator():
+    """crazyflow flies its own airframe and rate loop: --parity reports the gap and the
+    run still passes (an engine backend outside the tolerance would fail)."""
+    from typer.testing import CliRunner
+
+    from icarus.cli import app
+
+    result = CliRunner().invoke(app, ["check-backend", "crazyflow", "--check", "spaces",
+                                      "--parity"])
+    assert result.exit_code == 0, result.stdout
+    assert "FAIL parity" in result.stdout and "informational" in result.stdout
