@@ -444,7 +444,8 @@ def eval_cmd(
             if not quiet:
                 console.print(f"lap plot written to {plot}")
         if video is not None:
-            animate_episode(track_obj, results[video_episode], report, video, dt=dt)
+            flown = many["tracks"][video_episode] if many else track_obj
+            animate_episode(flown, results[video_episode], report, video, dt=dt)
             if not quiet:
                 console.print(f"animation of episode {video_episode} written to {video}")
 
