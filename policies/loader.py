@@ -121,8 +121,10 @@ def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False,
         vecnormalize = path.parent / "vecnormalize.pkl"
         run_config = _run_config_of(path)
         if run_config is not None:
-            meta = {"drone": run_config.get("env", {}).get("drone", "racer"),
-                    "control_hz": run_config.get("env", {}).get("control_hz", 50)}
+            env_table = run_config.get("env", {})
+            meta = {"drone": env_table.get("drone", "racer"),
+                    "control_hz": env_table.get("control_hz", 50),
+                    "observation": env_table.get("observation", "race39")}
             if run_config.get("train", {}).get("normalize_obs", True) and not \
                     vecnormalize.is_file():
                 raise IcarusUserError(

@@ -16,7 +16,7 @@ from icarus.tracks import get_track
 def _success(track, episodes: int = 100, seed: int = 7) -> float:
     results = evaluate(
         lambda n: make_env("mujoco", track, num_envs=n, seed=seed, observation="gate_frame",
-                           episode_time=60.0),
+                           episode_time=30.0),
         lambda env: load_policy("generalist", env, warn=lambda m: None),
         episodes=episodes, seed=seed)
     return summarize(results, {})["metrics"]["success_rate_pct"]
