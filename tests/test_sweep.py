@@ -82,6 +82,8 @@ def test_two_processes_share_one_journal_without_duplicate_trials(tmp_path):
     numbers = [t["number"] for t in trials]
     dirs = [t["run_dir"] for t in trials]
     assert len(set(numbers)) == len(numbers) and len(set(dirs)) == len(dirs)
+    # and the two workers did not propose the same parameters to each other
+    assert len({tuple(sorted(t["params"].items())) for t in trials}) == len(trials)
     assert all((Path(d) / "pilot.npz").is_file() for d in dirs)
 
 

@@ -106,7 +106,10 @@ class SweepConfig(BaseModel):
     eval_seed: int = Field(12345, ge=0, description="Seed of the evaluations.")
     sampler: Literal["tpe", "random"] = "tpe"
     pruner: Literal["median", "none"] = "median"
-    sampler_seed: int | None = Field(None, description="Seed of the sampler (None: random).")
+    sampler_seed: int | None = Field(
+        None, description="Seed of the sampler (None: random); each worker offsets it by the "
+        "trials already in the study and its process id, so restarts and parallel workers "
+        "do not repeat each other's parameters.")
     space: dict[str, ParamSpec] = Field(default_factory=dict)
 
     @property
@@ -189,13 +192,19 @@ def storage_of(out: Path, url: str | None, heartbeat: bool = True):
                                                              lock_obj=JournalFileOpenLock(path)))
 
 
+def _sampler(sweep: SweepConfig, offset: int = 0):
+    import optuna
+
+    seed = None if sweep.sampler_seed is None else sweep.sampler_seed + offset
+    if sweep.sampler == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=5)
+    return optuna.samplers.RandomSampler(seed=seed)
+
+
 def _study(sweep: SweepConfig, storage, name: str | None, create: bool = True):
     import optuna
 
-    if sweep.sampler == "tpe":
-        sampler = optuna.samplers.TPESampler(seed=sweep.sampler_seed, n_startup_trials=5)
-    else:
-        sampler = optuna.samplers.RandomSampler(seed=sweep.sampler_seed)
+    sampler = _sampler(sweep)
     pruner = (optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=0)
               if sweep.pruner == "median" else optuna.pruners.NopPruner())
     study_name = name or sweep.study
@@ -376,6 +385,9 @@ def worker(sweep_file: Path, out: Path, trials: int, storage_url: str | None,
         base.setdefault("train", {})["torch_threads"] = max(1, (os.cpu_count() or 1) // jobs)
     storage = storage_of(out, storage_url)
     study = _study(sweep, storage, study_name)
+    # A restarted or parallel worker must not replay another's draws: offset the seed by
+    # the trials already in the study and by this process.
+    study.sampler = _sampler(sweep, 1009 * len(study.trials) + os.getpid() % 1009)
     objective = _objective(sweep, base, out, trials)
     while _started(study) < trials:
         study.optimize(objective, n_trials=1, catch=(IcarusUserError,))
