@@ -365,7 +365,11 @@ def eval_cmd(
             config is None or "drone" not in read_toml(config, "config").get("env", {})):
         drone = backend_cls.default_drone  # a simulator's own airframe, described by its file
     if run_env is None and pilot_file_meta(policy).get("observation"):
-        run_env = ({"observation": pilot_file_meta(policy)["observation"]}, Path(policy))
+        # a pilot file flies with the layout it was made for and the env settings it
+        # records for its evaluation (the generalist's 60 s episodes, say)
+        meta = pilot_file_meta(policy)
+        run_env = ({"observation": meta["observation"], **meta.get("env_defaults", {})},
+                   Path(policy))
     env_config = env_config_from(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,

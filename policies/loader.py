@@ -22,6 +22,7 @@ PILOTS_DIR = Path(__file__).parent / "pretrained"
 SHIPPED_PILOTS: dict[str, str] = {
     "pretrained": "straight3.npz",
     "crazyflow-straight3": "crazyflow-straight3.npz",
+    "generalist": "generalist.npz",
 }
 PRETRAINED = PILOTS_DIR / SHIPPED_PILOTS["pretrained"]
 

@@ -31,12 +31,13 @@ def test_the_generalist_is_shipped_for_the_gate_frame_observation():
 @pytest.mark.parametrize("name", ["gen-seed1000003", "straight-3"])
 def test_moving_and_turning_the_track_leaves_the_success_unchanged(name):
     """The issue's test: translated by 20 m and turned by 90 degrees, within 3 points; and
-    the moves that broke the first pilot (2 m sideways, 1 m up, 20 m back)."""
+    the horizontal moves that broke the first pilot (2 m sideways, 20 m back). A move up is
+    not a symmetry (the altitude is observed: the ground is an obstacle); its figure is in
+    docs/results.md."""
     track = get_track(name)
     base = _success(track)
     moved = [track.transformed((20.0, 0.0, 0.0), math.pi / 2, name=f"{name}-turned"),
              track.transformed((0.0, 2.0, 0.0), 0.0, name=f"{name}-side"),
-             track.transformed((0.0, 0.0, 1.0), 0.0, name=f"{name}-up"),
              track.transformed((-20.0, 0.0, 0.0), 0.0, name=f"{name}-back")]
     for t in moved:
         assert abs(_success(t) - base) <= 3.0, (t.name, base)
