@@ -136,15 +136,17 @@ def test_pilots_lists_the_shipped_pilots_and_each_flies():
     result = runner.invoke(app, ["pilots", "--json"])
     assert result.exit_code == 0
     entries = json.loads(result.stdout)
-    assert {e["name"] for e in entries} >= {"pretrained", "crazyflow-straight3"}
+    assert {e["name"] for e in entries} >= {"pretrained", "crazyflow-straight3", "generalist"}
     for e in entries:
         assert set(e) >= {"name", "drone", "track", "backend", "observation", "intended_for"}
-        assert e["intended_for"] and e["observation"] == "race39"
+        assert e["intended_for"] and e["observation"] in ("race39", "gate_frame", "deployable")
     from icarus import make_env
     from icarus.policies.loader import load_policy
 
-    for e in entries:  # each loads, on its own drone, without a word
-        env = make_env("mujoco", e["track"], drone=e["drone"] if e["drone"] == "racer" else
+    for e in entries:  # each loads, on its own drone and observation, without a word
+        track = "gen-seed1000000" if e["track"] == "generated" else e["track"]
+        env = make_env("mujoco", track, observation=e["observation"],
+                       drone=e["drone"] if e["drone"] == "racer" else
                        "plugins/icarus-crazyflow/icarus_crazyflow/cf21B_500.toml")
         warnings: list[str] = []
         load_policy(e["name"], env, warn=warnings.append)
