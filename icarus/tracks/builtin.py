@@ -258,6 +258,11 @@ def get_track(name_or_path: str | Path | Track) -> Track:
                 raise IcarusUserError(f"track {name!r}: only random-N takes a -seedS suffix")
             return generator(n, int(match["seed"]))
         return generator(n)
+    if name == "generated":
+        raise IcarusUserError(
+            "track 'generated' is a track per episode, not one track: train with [train] "
+            "track = 'generated', evaluate with icarus eval --tracks generated --count N "
+            "--seed S, or fly one generated track by name (gen-seed7)")
     path = Path(name)
     if path.suffix == ".toml" or path.exists():
         return load_track_file(path)
