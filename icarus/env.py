@@ -614,7 +614,7 @@ class DroneRacingEnv(VectorEnv):
         """Fill the observation buffer from the current state (only rows ``ids`` if given)."""
         ta, cfg = self.track_batch, self.config
         s = self._state if ids is None else self._state.subset(ids)
-        rows = np.arange(self.num_envs) if ids is None else ids
+        rows = self._rows if ids is None else ids
         rotmat = quat_to_rotmat(s.quaternion)
         specific_force = self._specific_force[rows]
         gyro = s.angular_velocity
