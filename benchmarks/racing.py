@@ -29,8 +29,10 @@ def _fly(course: str, drone: str, policy: str, episodes: int, seed: int) -> dict
     from icarus.policies.loader import load_policy, run_env_table
 
     run_env = run_env_table(policy)
+    # every pilot flies the row's nominal drone from the track's start pose (a lap is timed
+    # from there; a learned pilot's training may have started at random gates)
     config = env_config_from(None, run_env[0] if run_env else None, drone=drone,
-                             episode_time=90.0, randomize={})
+                             episode_time=90.0, randomize={}, random_start_gate=False)
     results = evaluate(lambda n: make_env("mujoco", course, num_envs=n, seed=seed,
                                           config=config),
                        lambda env: load_policy(policy, env, warn=lambda m: None),

@@ -285,7 +285,9 @@ def eval_cmd(
     backend: Annotated[str, typer.Option(help="Physics backend (see `icarus backends`).")] = (
         "mujoco"
     ),
-    track: Annotated[str, typer.Option(help="Track name or TOML file.")] = "straight-3",
+    track: Annotated[str | None, typer.Option(
+        help="Track name or TOML file (default: the course the pilot was trained on, "
+             "else straight-3).")] = None,
     episodes: Annotated[int, typer.Option(min=1, max=100_000, help="Episodes to fly.")] = 10,
     seed: Annotated[int, typer.Option(help="Seed of the start-pose noise.")] = 0,
     json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")] = None,
@@ -348,7 +350,7 @@ def eval_cmd(
     from . import make_env
     from .evaluation import MAX_BATCH, evaluate, summarize, write_report
     from .files import read_toml
-    from .policies.loader import check_policy_spec, load_policy, pilot_file_meta, run_env_table
+    from .policies.loader import check_policy_spec, home_track, load_policy, run_env_table
     from .progress import eval_progress
     from .registry import get_backend
     from .tracks import get_track
@@ -356,6 +358,8 @@ def eval_cmd(
     backend_cls = get_backend(backend)  # fail fast on names, before building anything
     check_policy_spec(policy, allow_pickle)
     many = _many_tracks(tracks, count, seed, policy, allow_seed_overlap, quiet)
+    if track is None and not many:
+        track = home_track(policy) or "straight-3"
     track_obj = many["tracks"][0] if many else get_track(track)
     if many:
         episodes = count
@@ -364,12 +368,6 @@ def eval_cmd(
             run_env[0] if run_env else {}) and (
             config is None or "drone" not in read_toml(config, "config").get("env", {})):
         drone = backend_cls.default_drone  # a simulator's own airframe, described by its file
-    if run_env is None and pilot_file_meta(policy).get("observation"):
-        # a pilot file flies with the layout it was made for and the env settings it
-        # records for its evaluation (the generalist's 60 s episodes, say)
-        meta = pilot_file_meta(policy)
-        run_env = ({"observation": meta["observation"], **meta.get("env_defaults", {})},
-                   Path(policy))
     env_config = env_config_from(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,
@@ -915,19 +913,13 @@ def bench(
 
 def _load_optimal(path: Path, track_name: str) -> dict[str, Any]:
     """An ``icarus optimal --out`` file: its figures and optimal path, for this track."""
-    import numpy as np
+    from .optimal import OptimalResult
 
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            position = data["position"]
-    except (OSError, KeyError, ValueError) as exc:
-        raise IcarusUserError(f"--optimal {path}: not an `icarus optimal --out` file "
-                              f"({type(exc).__name__})") from None
-    if meta.get("track") != track_name:
-        raise IcarusUserError(f"--optimal {path} is the optimal lap of {meta.get('track')!r}, "
+    best = OptimalResult.load(path, "--optimal")
+    if best.track != track_name:
+        raise IcarusUserError(f"--optimal {path} is the optimal lap of {best.track!r}, "
                               f"not of {track_name!r}; solve it with icarus optimal --track")
-    return {"meta": meta, "position": position}
+    return {"meta": best.report(), "position": best.position}
 
 
 def _many_tracks(tracks: str | None, count: int, seed: int, policy: str,

@@ -77,6 +77,18 @@ class EnvConfig(BaseModel):
         description="Start each episode just past a random gate k, targeting gate k+1 "
         "(or at the track's start pose, drawn like one more gate).",
     )
+    start_trajectory: str | None = Field(
+        None,
+        description="A lap of this track to start on (`icarus optimal --track T --drone D "
+        "--out FILE.npz`): a share of episodes (start_trajectory_share) starts at a random "
+        "time along it, with its position, velocity, attitude and body rates and the gates it "
+        "has passed by then. A training aid: the pilot practises from the states of the fast "
+        "line, not only from rest. A fixed track only.",
+    )
+    start_trajectory_share: float = Field(
+        0.5, ge=0, le=1, allow_inf_nan=False,
+        description="Share of episodes that start on start_trajectory (the rest as usual).",
+    )
     start_position_noise: float = Field(
         0.1, ge=0, le=2, allow_inf_nan=False, description="Uniform +- noise on start x, y, z, m."
     )
@@ -504,6 +516,7 @@ class DroneRacingEnv(VectorEnv):
         if isinstance(source, FixedTrack) or hasattr(source, "tracks"):
             for t in [fixed] if fixed is not None else source.tracks:
                 self._check_start_clearance(t)
+        self._start_lap = self._check_start_trajectory(fixed, source.name)
         self.track_source = source
         self.track_batch = TrackBatch.allocate(self.num_envs, source.max_gates, source.hover)
         if fixed is not None:
@@ -536,6 +549,36 @@ class DroneRacingEnv(VectorEnv):
             self.env_tracks[i] = t
         self._track_id[ids] = got.ids
         self._track_level[ids] = got.levels
+
+    def _check_start_trajectory(self, track: Track | None, name: str):
+        """The ``start_trajectory`` lap, checked against the track it is to start on: a
+        fixed track whose gates the lap passes, one per passage of the course."""
+        path = self.config.start_trajectory
+        if path is None:
+            return None
+        from .optimal import OptimalResult
+
+        lap = OptimalResult.load(path, "start_trajectory")
+        if track is None:
+            raise IcarusUserError(
+                f"start_trajectory {path} is a lap of one track, but this env flies "
+                f"{name} (a track per env); drop start_trajectory or fly one track")
+        if len(lap.gate_times) != track.course_length:
+            raise IcarusUserError(
+                f"start_trajectory {path} passes {len(lap.gate_times)} gates, but "
+                f"{track.name!r} has {track.course_length} passages; solve it with "
+                f"`icarus optimal --track {track.name} --out {path}`")
+        at_gates, _, _, _ = lap.state_at(np.asarray(lap.gate_times))
+        gates = [track.gates[i % track.num_gates] for i in range(track.course_length)]
+        for i, (g, p) in enumerate(zip(gates, at_gates, strict=True)):
+            miss = float(np.linalg.norm(p - np.asarray(g.position)))
+            if miss > g.size:
+                raise IcarusUserError(
+                    f"start_trajectory {path} (a lap of {lap.track!r}) is {miss:.1f} m from "
+                    f"gate {i} of {track.name!r} when it passes it: a lap of another track "
+                    f"or of this one moved; solve it with `icarus optimal --track "
+                    f"{track.name} --out {path}`")
+        return lap
 
     def _check_start_clearance(self, track: Track) -> None:
         """Start noise must not put a drone on the ground before it has flown."""
@@ -580,7 +623,24 @@ class DroneRacingEnv(VectorEnv):
         rpy = np.zeros((n, 3))
         rpy[:, 2] = yaw
         state = DroneState(position, euler_to_quat(rpy), np.zeros((n, 3)), np.zeros((n, 3)))
+        if self._start_lap is not None:
+            self._start_on_lap(state, course_index)
         return state, course_index
+
+    def _start_on_lap(self, state: DroneState, course_index: np.ndarray) -> None:
+        """Move a ``start_trajectory_share`` of the start states onto the start lap, at a
+        random time before its last passage (position noise kept, attitude the lap's)."""
+        lap, share = self._start_lap, self.config.start_trajectory_share
+        on = self._rng.random(state.num) < share
+        if not on.any():
+            return
+        t = self._rng.uniform(0.0, lap.gate_times[-1], size=int(on.sum()))
+        position, velocity, quat, rates = lap.state_at(t)
+        noise = self.config.start_position_noise
+        state.position[on] = position + self._rng.uniform(-noise, noise, size=position.shape)
+        state.velocity[on], state.quaternion[on], state.angular_velocity[on] = (
+            velocity, quat, rates)
+        course_index[on] = np.searchsorted(np.asarray(lap.gate_times), t, side="right")
 
     def _reset_envs(self, ids: np.ndarray, first: bool = False) -> DroneState | None:
         """Restart envs ``ids`` (on new tracks, if the source draws); returns their start

@@ -98,6 +98,48 @@ class OptimalResult:
                                     ("command", self.command)) if v is not None}
         np.savez_compressed(path, meta=np.array(json.dumps(self.report())), **arrays)
 
+    @classmethod
+    def load(cls, path, what: str = "trajectory") -> OptimalResult:
+        """A lap written by :meth:`save` (``icarus optimal --out``); ``what`` names the
+        option or setting the path came from in the error a wrong file gets."""
+        import json
+        from pathlib import Path
+
+        if not Path(path).is_file():
+            raise IcarusUserError(f"{what} {path} does not exist; write one with "
+                                  "`icarus optimal --track T --drone D --out FILE.npz`")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {k: np.asarray(data[k]) for k in data.files if k != "meta"}
+            names = {f.name for f in cls.__dataclass_fields__.values()}
+            return cls(**{k: v for k, v in meta.items() if k in names}, **arrays)
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            raise IcarusUserError(f"{what} {path}: not an `icarus optimal --out` file "
+                                  f"({type(exc).__name__}: {exc})") from None
+
+    def state_at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, velocity, quaternion wxyz, body rates) at times ``t`` (n,), linear
+        between nodes (the quaternion normalized; body rates zero for a point-mass plan,
+        whose attitude is level)."""
+        t = np.clip(np.asarray(t, dtype=np.float64), self.t[0], self.t[-1])
+        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
+        w = ((t - self.t[k]) / np.maximum(self.t[k + 1] - self.t[k], 1e-12))[:, None]
+
+        def lerp(a: np.ndarray) -> np.ndarray:
+            return a[k] * (1 - w) + a[k + 1] * w
+
+        if self.quaternion is None:
+            quat = np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1))
+            rates = np.zeros((t.size, 3))
+        else:
+            q0, q1 = self.quaternion[k], self.quaternion[k + 1]
+            q1 = np.where((np.sum(q0 * q1, axis=1) < 0)[:, None], -q1, q1)  # shorter arc
+            quat = q0 * (1 - w) + q1 * w
+            quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+            rates = lerp(self.angular_velocity)
+        return lerp(self.position), lerp(self.velocity), quat, rates
+
     def command_at(self, t: np.ndarray, rate_gain: np.ndarray) -> np.ndarray:
         """(n, 4) CTBR command (collective m/s^2, body rates rad/s) at times ``t`` for a
         first-order rate loop of gain ``rate_gain``: the collective of the interval, and

@@ -87,7 +87,7 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
         meta = {"drone": env.get("drone", "racer"), "control_hz": env.get("control_hz", 50),
                 "observation": env.get("observation", "race39"),
                 "backend": train.get("backend"), "track": train.get("track"),
-                "seed": train.get("seed")}
+                "seed": train.get("seed"), "env_defaults": eval_defaults(env)}
         if train.get("track") == "generated":  # what eval --tracks must keep clear of
             from icarus.config import TracksConfig
 
@@ -215,6 +215,41 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
         size = arrays["w0"].shape[1]
         arrays["obs_mean"], arrays["obs_var"] = norm.mean[:size], norm.var[:size]
         info.update(clip_obs=norm.clip, epsilon=norm.epsilon)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp.npz")
+    np.savez_compressed(tmp, meta=np.array(json.dumps(info)), **arrays)
+    tmp.replace(out)
+    return out
+
+
+def eval_defaults(env: dict[str, Any]) -> dict[str, Any]:
+    """The env settings a pilot file's own evaluation uses, from its run's ``[env]`` table:
+    the training episode time and, for a drone preset other than the default racer, that
+    drone (a drone file stays with the file's ``drone_params``). Episodes start from the
+    track's start pose whatever the training did (random start gates train every
+    segment; a lap is timed from the start)."""
+    from icarus.drone import PRESETS
+
+    out: dict[str, Any] = {}
+    if "episode_time" in env:
+        out["episode_time"] = float(env["episode_time"])
+    drone = env.get("drone")
+    if isinstance(drone, str) and drone in PRESETS and drone != "racer":
+        out["drone"] = drone
+    return out
+
+
+def ship_pilot(pilot: Path, out: Path, command: str, **meta: Any) -> Path:
+    """Copy the weights-only pilot ``pilot`` to ``out`` (a shipped pilot's file), recording
+    the ``command`` that trained it and any further ``meta`` (figures belong in
+    docs/results.md, not here). The arrays are copied unchanged."""
+    if pilot.suffix != ".npz" or not pilot.is_file():
+        raise IcarusUserError(f"{pilot}: not a weights-only pilot (.npz); give a run's "
+                              "pilot.npz or the output of `icarus export`")
+    with np.load(pilot, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k != "meta"}
+        info = json.loads(str(data["meta"]))
+    info.update(command=command, **meta)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez_compressed(tmp, meta=np.array(json.dumps(info)), **arrays)

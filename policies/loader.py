@@ -224,6 +224,36 @@ def pilot_file_meta(spec: str) -> dict[str, Any]:
         return {}
 
 
+def home_track(spec: str) -> str | None:
+    """The one course the pilot ``spec`` was trained on (a built-in name or a track file that
+    still exists), from its run's config.toml or its pilot file; None for a pilot of many
+    tracks (generated, a list, a curriculum) or when its files do not say."""
+    if spec in NAMED_POLICIES and spec not in SHIPPED_PILOTS:
+        return None
+    config = None if spec in SHIPPED_PILOTS else find_run_config(Path(spec))
+    if config is not None:
+        from icarus.files import read_toml
+
+        data = read_toml(config, "run config")
+        if data.get("curriculum", {}).get("enabled"):
+            return None
+        track = data.get("train", {}).get("track")
+    else:
+        track = pilot_file_meta(spec).get("track")
+    if not isinstance(track, str):
+        return None
+    from icarus.config import GENERATED
+    from icarus.tracks import get_track
+
+    if track == GENERATED:
+        return None
+    try:
+        get_track(track)
+    except IcarusUserError:  # a file that moved, a name of a newer version
+        return None
+    return track
+
+
 def training_tracks(spec: str) -> tuple[tuple[int, int], dict[str, Any]] | None:
     """(seed range, generator settings) of the generated tracks the pilot ``spec`` trained
     on, from its run's config.toml or its pilot file; None if it trained on no generated
@@ -247,12 +277,20 @@ def training_tracks(spec: str) -> tuple[tuple[int, int], dict[str, Any]] | None:
 
 
 def run_env_table(spec: str) -> tuple[dict[str, Any], Path] | None:
-    """The ``[env]`` table of the training run behind a ``--policy`` path, and its file."""
-    if spec in NAMED_POLICIES:
+    """The env settings a ``--policy`` flies with by default, and where they come from: the
+    ``[env]`` table of the training run behind a path, else what a pilot file records (its
+    observation layout and its ``env_defaults``: the generalist's 60 s episodes, a course
+    pilot's drone); None for the scripted pilot and files that record nothing."""
+    if spec == "scripted":
         return None
-    config = find_run_config(Path(spec))
+    config = None if spec in SHIPPED_PILOTS else find_run_config(Path(spec))
     if config is None:
-        return None
+        meta = pilot_file_meta(spec)
+        if not (meta.get("observation") or meta.get("env_defaults")):
+            return None
+        source = PILOTS_DIR / SHIPPED_PILOTS[spec] if spec in SHIPPED_PILOTS else Path(spec)
+        return ({"observation": meta.get("observation", "race39"),
+                 **meta.get("env_defaults", {})}, source)
     from icarus.files import read_toml
 
     return dict(read_toml(config, "run config").get("env", {})), config

@@ -58,6 +58,39 @@ def test_eval_writes_the_report(tmp_path):
     assert "success rate" in result.stdout
 
 
+def test_a_course_pilot_flies_its_own_course_and_drone_by_default(tmp_path):
+    """A pilot file made for one course flies that course, its drone and its episode time
+    from the track's start unless told otherwise; flags still win."""
+    from pathlib import Path
+
+    from icarus.policies.export import ship_pilot
+    from icarus.policies.loader import PILOTS_DIR
+
+    pilot = ship_pilot(PILOTS_DIR / "straight3.npz", tmp_path / "course.npz", command="test",
+                       track="split-s", env_defaults={"drone": "aigp", "episode_time": 5.0})
+    out = tmp_path / "out.json"
+    result = runner.invoke(app, ["eval", "--policy", str(pilot), "--episodes", "2",
+                                 "--json", str(out), "--quiet"])
+    assert result.exit_code == 0, result.stdout
+    report = json.loads(out.read_text())
+    assert (report["track"], report["drone"], report["episode_time"]) == ("split-s", "aigp", 5.0)
+    result = runner.invoke(app, ["eval", "--policy", str(pilot), "--episodes", "2",
+                                 "--track", "straight-3", "--drone", "racer", "--json", str(out),
+                                 "--quiet"])
+    assert result.exit_code == 0, result.stdout
+    report = json.loads(out.read_text())
+    assert (report["track"], report["drone"]) == ("straight-3", "racer")
+    assert Path(pilot).is_file()
+
+
+def test_ship_pilot_refuses_what_is_not_a_pilot_file(tmp_path):
+    from icarus.errors import IcarusUserError
+    from icarus.policies.export import ship_pilot
+
+    with pytest.raises(IcarusUserError, match="not a weights-only pilot"):
+        ship_pilot(tmp_path / "model.zip", tmp_path / "x.npz", command="test")
+
+
 @pytest.mark.parametrize(
     "args, expected",
     [
@@ -141,12 +174,13 @@ def test_pilots_lists_the_shipped_pilots_and_each_flies():
         assert set(e) >= {"name", "drone", "track", "backend", "observation", "intended_for"}
         assert e["intended_for"] and e["observation"] in ("race39", "gate_frame", "deployable")
     from icarus import make_env
+    from icarus.drone import PRESETS
     from icarus.policies.loader import load_policy
 
     for e in entries:  # each loads, on its own drone and observation, without a word
         track = "gen-seed1000000" if e["track"] == "generated" else e["track"]
         env = make_env("mujoco", track, observation=e["observation"],
-                       drone=e["drone"] if e["drone"] == "racer" else
+                       drone=e["drone"] if e["drone"] in PRESETS else
                        "plugins/icarus-crazyflow/icarus_crazyflow/cf21B_500.toml")
         warnings: list[str] = []
         load_policy(e["name"], env, warn=warnings.append)

@@ -102,7 +102,7 @@ class Run:
         return folder
 
     def pilot_meta(self) -> dict[str, Any]:
-        from ..policies.export import interface_meta
+        from ..policies.export import eval_defaults, interface_meta
 
         c = self.config
         return {
@@ -116,6 +116,8 @@ class Run:
             "drone_params": resolve_drone(c.env.drone).to_dict(),
             "control_hz": c.env.control_hz,
             "observation": c.env.observation,
+            "env_defaults": eval_defaults(c.env.model_dump(include={"episode_time"})
+                                          | {"drone": c.env.drone}),
             **({"track_seeds": list(c.tracks.seeds), "generator": c.tracks.generator.model_dump()}
                if c.train.track == GENERATED else {}),
         }
