@@ -344,7 +344,8 @@ def eval_cmd(
     """Fly a policy for some episodes and report gates, success, crashes and lap times.
 
     A trained run flies with the run's own env config (episode time, drone, rates,
-    start randomization); --config and the flags change it, and the report says which.
+    start randomization; not its start_trajectory, a training aid); --config and the
+    flags change it, and the report says which.
     With --tracks generated it flies many held-out generated tracks and reports what the
     failed ones share (turns, legs, climbs, leans, gate sizes)."""
     from . import make_env
@@ -368,6 +369,10 @@ def eval_cmd(
             run_env[0] if run_env else {}) and (
             config is None or "drone" not in read_toml(config, "config").get("env", {})):
         drone = backend_cls.default_drone  # a simulator's own airframe, described by its file
+    if run_env is not None and "start_trajectory" in run_env[0]:
+        # a training aid (episodes that start along a lap), not a condition to fly in
+        run_env = ({k: v for k, v in run_env[0].items() if k != "start_trajectory"},
+                   run_env[1])
     env_config = env_config_from(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,

@@ -184,8 +184,11 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
         track_name = flown[0]
     else:
         flown, track_name = None, track
+    # starts on a lap are a training aid: the report flies from the track's start
+    env_config = c.env.model_copy(update={"start_trajectory": None})
     results = evaluate(
-        lambda n: make_env(c.train.backend, track_name, num_envs=n, seed=seed, config=c.env),
+        lambda n: make_env(c.train.backend, track_name, num_envs=n, seed=seed,
+                           config=env_config),
         lambda env: NumpyPilot(pilot_path),
         episodes=episodes,
         seed=seed,
