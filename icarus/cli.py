@@ -78,6 +78,25 @@ def env_config_from(config_file: Path | None, base: dict[str, Any] | None = None
         raise IcarusUserError(format_validation_error(exc, source)) from None
 
 
+BACKEND_OPTION_HELP = ("A backend option KEY=VALUE (repeatable; the value is read as JSON "
+                       "if it parses, else as text), e.g. address=udp:127.0.0.1:14550.")
+
+
+def parse_backend_options(pairs: list[str] | None) -> dict[str, Any]:
+    """``["KEY=VALUE", ...]`` -> a dict (values as JSON where they parse: true, 16, -1)."""
+    out: dict[str, Any] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise IcarusUserError(f"--backend-option {pair!r}: write KEY=VALUE, for example "
+                                  "address=udp:127.0.0.1:14550")
+        try:
+            out[key.strip()] = json.loads(value)
+        except ValueError:
+            out[key.strip()] = value
+    return out
+
+
 # --- commands ---------------------------------------------------------------------------
 
 
@@ -731,6 +750,9 @@ def check_backend(
                                       "against the ICARUS reference model of it (default: the "
                                       "backend's own drone file, else racer).")
     ] = None,
+    backend_option: Annotated[
+        list[str] | None, typer.Option("--backend-option", help=BACKEND_OPTION_HELP)
+    ] = None,
 ) -> None:
     """Run the conformance suite on a backend: one line per check, exit 1 on any failure
     that the backend does not declare as a known deviation."""
@@ -740,6 +762,7 @@ def check_backend(
     from .registry import get_backend
 
     cls = get_backend(name)
+    options = parse_backend_options(backend_option)
     drone_params = resolve_drone(drone or cls.default_drone or "racer")
     names = list(only or REQUIRED_CHECKS)
     if parity and "parity" not in names:
@@ -749,7 +772,7 @@ def check_backend(
             raise IcarusUserError(f"unknown check {check!r}{did_you_mean(check, CHECKS)}")
     failures = known = 0
     for check in names:
-        result = run_check(name, check, drone_params)
+        result = run_check(name, check, drone_params, options)
         declared = cls.known_deviations.get(check) if drone is None else None
         if check == "parity" and cls.default_drone and not result.passed:
             # a simulator with an airframe and rate loop of its own is not MuJoCo: parity
@@ -1009,6 +1032,150 @@ def print_report(report: dict[str, Any]) -> None:
             worst = int(np.argmax(best["time_lost"]))
             table.add_row("most time lost", f"segment to gate {worst}: "
                           f"{best['time_lost'][worst]:+.2f} s")
+    console.print(table)
+
+
+@app.command("sim-server")
+def sim_server(
+    backend: Annotated[str, typer.Option(help="The ICARUS backend it wraps.")] = "mujoco",
+    drone: Annotated[str, typer.Option(help=DRONE_HELP + " The simulator's own drone.")] = (
+        "racer"),
+    track: Annotated[str, typer.Option(help="Track name or TOML file of its race.")] = (
+        "straight-3"),
+    host: Annotated[str, typer.Option(help="Address to listen on (loopback by default).")] = (
+        "127.0.0.1"),
+    port: Annotated[int, typer.Option(help="UDP port (0: any free one, printed).")] = 14550,
+    lockstep: Annotated[bool, typer.Option(
+        "--lockstep", help="Advance only when a client steps it (ICARUS's handshake); "
+                           "default: real time.")] = False,
+    duration: Annotated[float | None, typer.Option(
+        help="Stop after this many seconds (default: run until Ctrl-C / SIGTERM).")] = None,
+    physics_hz: Annotated[int, typer.Option(help="Physics rate, Hz.")] = 500,
+    imu_hz: Annotated[float, typer.Option(help="HIGHRES_IMU rate, Hz (teams: 18-63).")] = 60.0,
+    imu_jitter: Annotated[float, typer.Option(
+        help="Each IMU interval is (1 +- U(jitter)) / imu-hz.")] = 0.3,
+    pose: Annotated[bool, typer.Option(
+        "--pose/--no-pose", help="Stream ATTITUDE, LOCAL_POSITION_NED and ODOMETRY (round 1; "
+                                 "round 2 does not).")] = True,
+    pose_hz: Annotated[float, typer.Option(help="Rate of the pose messages, Hz.")] = 120.0,
+    camera: Annotated[str, typer.Option(
+        help="Camera stream on --camera-port: off, blank or render (gate frames drawn).")] = (
+        "off"),
+    camera_port: Annotated[int, typer.Option(help="UDP port of the camera stream.")] = 5600,
+    roll_sign: Annotated[int, typer.Option(
+        help="Roll-rate sign of commands relative to FRD (teams report -1).")] = -1,
+    mute_after: Annotated[float | None, typer.Option(
+        help="Send nothing from this many seconds after the race starts (tests a client's "
+             "failsafe).")] = None,
+    log: Annotated[Path | None, typer.Option(
+        help="Write the true state at 100 Hz (CSV, ICARUS frames).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the IMU jitter.")] = 0,
+) -> None:
+    """A MAVLink simulator on loopback that wraps an ICARUS backend: the competition
+    simulator's messages, real time or lockstep (docs/competition.md)."""
+    import signal
+
+    from .bridge.server import ServerConfig, SimServer
+    from .registry import get_backend
+    from .tracks import get_track
+
+    get_backend(backend)
+    get_track(track)
+    if camera not in ("off", "blank", "render"):
+        raise IcarusUserError(f"--camera {camera!r}: use off, blank or render")
+    cfg = ServerConfig(backend=backend, drone=drone, track=track, host=host, port=port,
+                       lockstep=lockstep, duration=duration, physics_hz=physics_hz,
+                       imu_hz=imu_hz, imu_jitter=imu_jitter, pose=pose, pose_hz=pose_hz,
+                       camera=camera, camera_port=camera_port, roll_sign=roll_sign,
+                       mute_after=mute_after, log=log, seed=seed)
+    server = SimServer(cfg)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
+    address = server.address
+    mode = "lockstep" if lockstep else "real time"
+    console.print(f"listening on udp:{address[0]}:{address[1]} ({mode}; backend {backend}, "
+                  f"drone {drone}, track {track})", highlight=False)
+    sys.stdout.flush()
+    server.serve()
+    console.print(f"stopped after {server.commands} commands"
+                  + (f", {server.overruns} ticks behind real time" if server.overruns else ""),
+                  highlight=False)
+
+
+@app.command()
+def fly(
+    connect: Annotated[str, typer.Option(help="The simulator, udp:HOST:PORT.")],
+    policy: Annotated[str, typer.Option(
+        help="'scripted', a shipped pilot (`icarus pilots`) or a run directory.")] = "scripted",
+    track: Annotated[str | None, typer.Option(
+        help="Track name or file (default: the pilot's course, else straight-3); the "
+             "simulator's course.")] = None,
+    drone: Annotated[str | None, typer.Option(
+        help=DRONE_HELP + " The drone file that describes the simulator (default: the "
+                          "pilot's).")] = None,
+    log: Annotated[Path | None, typer.Option(
+        help="Write the flight log (CSV): `icarus sysid --log` fits from it.")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write the report here.")] = (
+        None),
+    seed: Annotated[int, typer.Option(help="Seed of the env.")] = 0,
+    episode_time: Annotated[float | None, typer.Option(help="Time limit, s.")] = None,
+    descent_rate: Annotated[float, typer.Option(min=0.1, max=10.0,
+                                                help="Failsafe descent, m/s.")] = 1.0,
+    failsafe_time: Annotated[float, typer.Option(min=0.0, max=600.0,
+                                                 help="Failsafe duration, s.")] = 2.0,
+    backend_option: Annotated[
+        list[str] | None, typer.Option("--backend-option", help=BACKEND_OPTION_HELP)
+    ] = None,
+    allow_pickle: Annotated[bool, typer.Option(
+        "--allow-pickle", help="Load a stable-baselines3 .zip model (a pickle).")] = False,
+) -> None:
+    """Fly a pilot on a MAVLink simulator in real time; print the latency table."""
+    from .bridge.link import parse_address
+    from .bridge.runner import fly as run_fly
+    from .evaluation import write_report
+
+    parse_address(connect, "--connect")
+    if json_out is not None and json_out.is_dir():
+        raise IcarusUserError(f"--json {json_out} is a directory; give a file name")
+    if log is not None and log.suffix != ".csv":
+        raise IcarusUserError(f"--log {log}: a flight log is a .csv file")
+
+    def say(line: str) -> None:
+        err_console.print(line, highlight=False, markup=False, soft_wrap=True)
+
+    report = run_fly(connect, policy, track, drone, log, seed, episode_time,
+                     parse_backend_options(backend_option), descent_rate, failsafe_time,
+                     allow_pickle, warn=lambda m: say(f"warning: {m}"), say=say)
+    print_fly_report(report)
+    if json_out is not None:
+        write_report(report, json_out)
+        console.print(f"report written to {json_out}")
+
+
+def print_fly_report(report: dict[str, Any]) -> None:
+    """The table of an ``icarus fly`` report."""
+    def ms(d: dict[str, Any]) -> str:
+        if d.get("p50") is None:
+            return "-"
+        return f"p50 {d['p50']:.1f}, p99 {d['p99']:.1f}, max {d['max']:.1f} ms"
+
+    table = Table("", f"{report['policy']} on {report['track']} via {report['connect']}")
+    lap = report["lap_time"]
+    table.add_row("outcome", f"{report['outcome']} ({report['gates_passed']} gates)")
+    table.add_row("lap time", "-" if lap is None else f"{lap:.3f} s")
+    table.add_row("deadline misses", f"{report['deadline_misses']} of {report['steps']} "
+                                     f"steps at {report['control_hz']} Hz")
+    table.add_row("command latency", ms(report["latency_ms"]))
+    table.add_row("  pilot (observation to command)", ms(report["compute_ms"]))
+    table.add_row("  round trip (TIMESYNC)", ms(report["round_trip_ms"]))
+    imu = report["imu"]
+    table.add_row("IMU", "-" if imu["rate_hz"] is None else
+                  f"{imu['rate_hz']:.1f} Hz, interval {ms(imu['interval_ms'])}, "
+                  f"std {imu['interval_std_ms']:.1f} ms")
+    table.add_row("contacts", f"{report['contact_episodes']} ({report['collision_samples']} "
+                              "COLLISION samples)")
+    if report["failsafe"] is not None:
+        table.add_row("failsafe", report["failsafe"]["reason"])
     console.print(table)
 
 

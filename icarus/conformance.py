@@ -29,6 +29,9 @@ from .observation import OBS_DIM, OBS_LAYOUT
 from .state import GRAVITY
 from .tracks import Gate, Track
 
+#: A backend's own settings for the envs a check builds (a simulator's address).
+Options = dict | None
+
 
 @dataclass
 class CheckResult:
@@ -39,10 +42,18 @@ class CheckResult:
 
 
 def _make(backend: str, drone: DroneParams, track: str | Track = "straight-3", num_envs: int = 1,
-          seed: int = 0, **overrides) -> DroneRacingEnv:
+          seed: int = 0, backend_options: Options = None, **overrides) -> DroneRacingEnv:
+    """A quiet env for a check; a backend that flies fewer drones (``max_envs``, a simulator
+    with one drone) gets that many, and the checks read ``env.num_envs``."""
     from . import make_env
+    from .registry import get_backend
 
+    limit = getattr(get_backend(backend), "max_envs", None)
+    if limit is not None:
+        num_envs = min(num_envs, limit)
     quiet = {"start_position_noise": 0.0, "start_yaw_noise": 0.0, "drone": drone}
+    if backend_options:
+        quiet["backend_options"] = dict(backend_options)
     quiet.update(overrides)
     return make_env(backend, track, num_envs=num_envs, seed=seed, **quiet)
 
@@ -53,21 +64,23 @@ def _hover_actions(env: DroneRacingEnv) -> np.ndarray:
     return actions
 
 
-def check_spaces(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_spaces(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """Spaces, dtypes and shapes of reset and step."""
-    env = _make(backend, drone, num_envs=3)
+    env = _make(backend, drone, backend_options=backend_options, num_envs=3)
+    n = env.num_envs
     problems = []
     if env.single_observation_space.shape != (OBS_DIM,):
         problems.append(f"single obs space {env.single_observation_space.shape}")
     if env.single_action_space.shape != (4,) or env.single_action_space.dtype != np.float32:
         problems.append("single action space is not float32 (4,)")
     obs, info = env.reset(seed=0)
-    if obs.shape != (3, OBS_DIM) or obs.dtype != np.float32:
+    if obs.shape != (n, OBS_DIM) or obs.dtype != np.float32:
         problems.append(f"reset obs {obs.shape} {obs.dtype}")
     obs, rew, term, trunc, info = env.step(_hover_actions(env))
-    if obs.shape != (3, OBS_DIM) or obs.dtype != np.float32:
+    if obs.shape != (n, OBS_DIM) or obs.dtype != np.float32:
         problems.append(f"step obs {obs.shape} {obs.dtype}")
-    if rew.shape != (3,) or term.shape != (3,) or trunc.shape != (3,):
+    if rew.shape != (n,) or term.shape != (n,) or trunc.shape != (n,):
         problems.append("reward/terminated/truncated are not (num_envs,)")
     if term.dtype != bool or trunc.dtype != bool:
         problems.append("terminated/truncated are not bool")
@@ -81,17 +94,20 @@ def check_spaces(backend: str, drone: DroneParams = RACER) -> CheckResult:
     return CheckResult("spaces", not problems, f"obs {obs.shape} {obs.dtype}", "; ".join(problems))
 
 
-def check_masked_reset(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_masked_reset(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """Resetting some envs leaves the others exactly where they were, and flying on as if
     nothing happened (compared with a twin env that was not reset)."""
-    env, twin = (_make(backend, drone, num_envs=4, start_position_noise=0.2) for _ in range(2))
+    env, twin = (_make(backend, drone, backend_options=backend_options, num_envs=4,
+                       start_position_noise=0.2) for _ in range(2))
+    n = env.num_envs
     env.reset(seed=1)
     twin.reset(seed=1)
     rng = np.random.default_rng(0)
 
     def actions() -> np.ndarray:
         a = _hover_actions(env)
-        a[:, 1:] = rng.uniform(-0.3, 0.3, (4, 3))
+        a[:, 1:] = rng.uniform(-0.3, 0.3, (n, 3))
         return a
 
     for _ in range(10):
@@ -99,15 +115,32 @@ def check_masked_reset(backend: str, drone: DroneParams = RACER) -> CheckResult:
         env.step(a)
         twin.step(a)
     before = env.physics_state()
-    mask = np.array([True, False, True, False])
-    env.reset(options={"reset_mask": mask})
-    after = env.physics_state()
+    if n > 1:
+        mask = np.arange(n) % 2 == 0
+        env.reset(options={"reset_mask": mask})
+        after = env.physics_state()
+    else:  # one drone: an empty mask must leave it alone, a full one must move it
+        env.reset(options={"reset_mask": np.zeros(1, dtype=bool)})
+        after = env.physics_state()
+        probe = _make(backend, drone, backend_options=backend_options,
+                      start_position_noise=0.2)
+        probe.reset(seed=1)
+        for _ in range(10):
+            probe.step(_hover_actions(probe))
+        moved_from = probe.physics_state()
+        probe.reset(options={"reset_mask": np.ones(1, dtype=bool)})
+        moved_to = probe.physics_state()
+        probe.close()
+        mask = np.zeros(1, dtype=bool)
     untouched = ~mask
     drift = max(
         float(np.abs(getattr(after, f)[untouched] - getattr(before, f)[untouched]).max())
         for f in ("position", "quaternion", "velocity", "angular_velocity")
     )
-    moved = float(np.abs(after.position[mask] - before.position[mask]).max())
+    if n > 1:
+        moved = float(np.abs(after.position[mask] - before.position[mask]).max())
+    else:
+        moved = float(np.abs(moved_to.position - moved_from.position).max())
     later = 0.0
     for _ in range(10):
         a = actions()
@@ -122,21 +155,24 @@ def check_masked_reset(backend: str, drone: DroneParams = RACER) -> CheckResult:
     return CheckResult("masked_reset", ok, figure)
 
 
-def check_determinism(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_determinism(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """Same seed, same actions: identical observations."""
     runs = []
     for _ in range(2):
-        env = _make(backend, drone, num_envs=3, start_position_noise=0.2, start_yaw_noise=0.3)
+        env = _make(backend, drone, backend_options=backend_options, num_envs=3,
+                    start_position_noise=0.2, start_yaw_noise=0.3)
         obs, _ = env.reset(seed=123)
         rng = np.random.default_rng(7)
         trace = [obs]
         for _ in range(50):
-            obs, *_ = env.step(rng.uniform(-1, 1, (3, 4)).astype(np.float32))
+            obs, *_ = env.step(rng.uniform(-1, 1, (env.num_envs, 4)).astype(np.float32))
             trace.append(obs)
         runs.append(np.stack(trace))
         env.close()
     diff = float(np.abs(runs[0] - runs[1]).max())
-    other = _make(backend, drone, num_envs=3, start_position_noise=0.2)
+    other = _make(backend, drone, backend_options=backend_options, num_envs=3,
+                  start_position_noise=0.2)
     differs = not np.array_equal(other.reset(seed=124)[0], runs[0][0])
     other.close()
     return CheckResult("determinism", diff == 0.0 and differs,
@@ -144,9 +180,10 @@ def check_determinism(backend: str, drone: DroneParams = RACER) -> CheckResult:
                        "" if differs else "a different seed gave the same start")
 
 
-def check_hover(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_hover(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """The hover command holds altitude within 5 cm over 2 s; IMU reads +g on body z."""
-    env = _make(backend, drone)
+    env = _make(backend, drone, backend_options=backend_options)
     obs, _ = env.reset(seed=0)
     z0 = float(obs[0, 2])
     worst = 0.0
@@ -174,11 +211,12 @@ def _reference_flight(env: DroneRacingEnv, actions: np.ndarray):
     return np.array(observations), reference
 
 
-def check_free_fall(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_free_fall(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """Zero thrust command: the drone falls as the reference model of its drone does (idle
     thrust and drag included) within 2 % of g, and the IMU reads what it predicts (0 for an
     ideal drone in free fall)."""
-    env = _make(backend, drone, track="straight-3")
+    env = _make(backend, drone, backend_options=backend_options, track="straight-3")
     t_fall = 0.4
     steps = int(round(t_fall * env.config.control_hz))
     actions = np.zeros((steps, 4), dtype=np.float32)
@@ -200,10 +238,11 @@ def check_free_fall(backend: str, drone: DroneParams = RACER) -> CheckResult:
     )
 
 
-def check_rate_step(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_rate_step(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """A roll-rate step is tracked as the reference model of the drone predicts (its rate loop,
     motor lag and latency): within 10 % of the step at every control step of 0.2 s."""
-    env = _make(backend, drone)
+    env = _make(backend, drone, backend_options=backend_options)
     rate = 0.3 * drone.max_body_rate[0]
     steps = int(round(0.2 * env.config.control_hz))
     command = np.tile([GRAVITY, rate, 0.0, 0.0], (steps, 1))
@@ -231,11 +270,12 @@ def _fly(env: DroneRacingEnv, pilot: Callable[[np.ndarray], np.ndarray], max_ste
     return info
 
 
-def check_gate_flags(backend: str, drone: DroneParams = RACER) -> CheckResult:
+def check_gate_flags(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None) -> CheckResult:
     """Scripted flights: through the gates = passes; into the frame = crash; beside = nothing."""
     from .policies.scripted import ScriptedPilot
 
-    env = _make(backend, drone, track="straight-3")
+    env = _make(backend, drone, backend_options=backend_options, track="straight-3")
     pilot = ScriptedPilot(env.drone)
     info = _fly(env, pilot, 1500)
     through = (int(info["gates_passed"][0]), bool(info["success"][0]))
@@ -252,10 +292,12 @@ def check_gate_flags(backend: str, drone: DroneParams = RACER) -> CheckResult:
     one_gate = Track(name="one-gate", gates=[Gate(position=(4.0, 0.0, 1.5))],
                      start_position=(0.0, 0.0, 1.5), arena_min=(-3, -5, 0),
                      arena_max=(10, 5, 5))
-    env = _make(backend, drone, track=one_gate, episode_time=3.0)
+    env = _make(backend, drone, backend_options=backend_options, track=one_gate,
+                episode_time=3.0)
     frame = _fly(env, offset_pilot(0.55), 300)  # aims at the middle of the frame band
     env.close()
-    env = _make(backend, drone, track=one_gate, episode_time=3.0)
+    env = _make(backend, drone, backend_options=backend_options, track=one_gate,
+                episode_time=3.0)
     beside = _fly(env, offset_pilot(1.5), 300)  # aims 1.5 m beside the centre
     env.close()
     ok = (
@@ -272,10 +314,12 @@ def check_gate_flags(backend: str, drone: DroneParams = RACER) -> CheckResult:
 
 
 def check_robustness(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None,
                      env_steps: int = 10_000) -> CheckResult:
     """Random and extreme actions: no exception, no non-finite observation or reward."""
-    num_envs = 16
-    env = _make(backend, drone, num_envs=num_envs, random_start_gate=True, start_position_noise=0.3)
+    env = _make(backend, drone, backend_options=backend_options, num_envs=16,
+                random_start_gate=True, start_position_noise=0.3)
+    num_envs = env.num_envs
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     bad = 0
@@ -301,6 +345,7 @@ def check_robustness(backend: str, drone: DroneParams = RACER,
 
 
 def check_parity(backend: str, drone: DroneParams = RACER,
+        backend_options: Options = None,
                  reference: str = "mujoco") -> CheckResult:
     """An open-loop flight agrees with the reference engine within the stated tolerance."""
     from .parity import compare_backends
@@ -316,7 +361,7 @@ def check_parity(backend: str, drone: DroneParams = RACER,
     )
 
 
-CHECKS: dict[str, Callable[[str, DroneParams], CheckResult]] = {
+CHECKS: dict[str, Callable[..., CheckResult]] = {
     "spaces": check_spaces,
     "masked_reset": check_masked_reset,
     "determinism": check_determinism,
@@ -333,9 +378,13 @@ OPTIONAL_CHECKS = frozenset({"parity"})
 REQUIRED_CHECKS = [name for name in CHECKS if name not in OPTIONAL_CHECKS]
 
 
-def run_check(backend: str, name: str, drone: DroneParams = RACER) -> CheckResult:
-    """Run one check; an exception is a failed check with the error as detail."""
+def run_check(backend: str, name: str, drone: DroneParams = RACER,
+              backend_options: Options = None) -> CheckResult:
+    """Run one check (its envs built with ``backend_options``, if any); an exception is a
+    failed check with the error as detail."""
     try:
+        if backend_options:
+            return CHECKS[name](backend, drone, backend_options=backend_options)
         return CHECKS[name](backend, drone)
     except Exception as exc:  # a conformance failure, reported, not raised
         return CheckResult(name, False, "raised", f"{type(exc).__name__}: {exc}")

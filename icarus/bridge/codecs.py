@@ -9,6 +9,11 @@ Grand Prix simulator; second-hand, docs: ../../shared/design/COMPETITION.md).
   payload_size, sim_time_ns) and ``payload_size`` bytes of the JPEG. Every packet is sent
   twice, so the receiver de-duplicates by (frame_id, chunk_id); a frame is complete when
   all its chunks arrived; a newer complete frame makes older incomplete ones lost.
+- **Set state** (ICARUS's own, not the competition's): an ENCAPSULATED_DATA payload, type
+  byte ``2`` then little-endian ``<I I 13d>``: request id, random seed, then position NED
+  (m), quaternion (w, x, y, z) body FRD to NED, velocity NED (m/s) and body rates FRD
+  (rad/s), float64. ``icarus sim-server`` teleports its drone there (the
+  lockstep handshake of ``icarus.bridge.link``); the competition simulator does not know it.
 """
 
 from __future__ import annotations
@@ -17,7 +22,9 @@ import struct
 from dataclasses import dataclass, field
 
 RACE_STATUS_TYPE = 1
+SET_STATE_TYPE = 2
 _RACE = struct.Struct("<BQqqIq")
+_SET_STATE = struct.Struct("<BII13d")
 _CHUNK = struct.Struct("<IHHIIQ")
 CHUNK_HEADER_SIZE = _CHUNK.size  # 24
 
@@ -53,6 +60,33 @@ class RaceStatus:
         if kind != RACE_STATUS_TYPE:
             raise PacketError(f"race status: type byte {kind}, expected {RACE_STATUS_TYPE}")
         return cls(*values)
+
+
+@dataclass(frozen=True)
+class SetState:
+    """A teleport request: put the drone in this state (NED world, FRD body, float64)."""
+
+    request_id: int
+    seed: int
+    position_ned: tuple[float, float, float]
+    quaternion_ned: tuple[float, float, float, float]  # (w, x, y, z), body FRD -> NED
+    velocity_ned: tuple[float, float, float]
+    rates_frd: tuple[float, float, float]
+
+    def pack(self) -> bytes:
+        return _SET_STATE.pack(SET_STATE_TYPE, self.request_id, self.seed, *self.position_ned,
+                               *self.quaternion_ned, *self.velocity_ned, *self.rates_frd)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> SetState:
+        """From an ENCAPSULATED_DATA payload (padding ignored)."""
+        if len(payload) < _SET_STATE.size:
+            raise PacketError(f"set state: {len(payload)} bytes, need {_SET_STATE.size}")
+        kind, request_id, seed, *v = _SET_STATE.unpack_from(payload)
+        if kind != SET_STATE_TYPE:
+            raise PacketError(f"set state: type byte {kind}, expected {SET_STATE_TYPE}")
+        return cls(request_id, seed, tuple(v[0:3]), tuple(v[3:7]),
+                   tuple(v[7:10]), tuple(v[10:13]))
 
 
 @dataclass(frozen=True)

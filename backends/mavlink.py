@@ -1,0 +1,61 @@
+"""MAVLink backend: the simulator is a MAVLink v2 peer at a UDP address (the competition
+simulator, or ``icarus sim-server`` on loopback).
+
+A CTBR-in simulator: the command passes through as SET_ATTITUDE_TARGET (normalized thrust,
+body rates FRD with the teams' rad/s flag and roll-sign quirk, both options), and the state
+comes back from the peer's pose messages (ODOMETRY, or LOCAL_POSITION_NED + ATTITUDE) and
+its IMU (HIGHRES_IMU, weighted by ``time_usec``). NED/FRD is converted at the boundary
+(``icarus.bridge.link``). It flies the simulator's one drone: ``num_envs`` must be 1.
+
+Timing (docs/backends.md, section 6): **lockstep** when the peer accepts ICARUS's handshake
+(``icarus sim-server --lockstep``: each step is answered by exactly one control period and
+its telemetry, so determinism and the conformance checks hold), the **wall clock**
+otherwise (each step sends the command and returns at the next control tick of the peer's
+clock; a silent peer raises ``LinkLost``). Every request has a timeout that raises one line
+naming the peer and what it did not answer. Options: ``MavlinkOptions``.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from icarus.bridge.client import MavlinkOptions, PeerLink
+from icarus.env import DroneRacingEnv
+from icarus.errors import IcarusUserError
+from icarus.state import DroneState
+
+
+class MavlinkRaceEnv(DroneRacingEnv):
+    """``DroneRacingEnv`` on a MAVLink simulator; one drone, the simulator's."""
+
+    backend_name = "mavlink"
+    options_model = MavlinkOptions
+    #: The simulator flies one drone: the conformance checks build one-drone envs.
+    max_envs: ClassVar[int] = 1
+
+    def physics_init(self) -> None:
+        if self.num_envs != 1:
+            raise IcarusUserError(
+                f"backend 'mavlink' flies the simulator's one drone, got num_envs="
+                f"{self.num_envs}; use num_envs=1 (one simulator per drone)")
+        self.link: PeerLink | None = None
+        self.link = PeerLink(self.backend_options, self.drone, self.config.control_hz,
+                             self.backend_seed)
+        self._reset_count = 0
+
+    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+        self._reset_count += 1
+        seed = int(self.backend_rng.integers(2**31 - 1))
+        self.link.reset(state, seed)
+
+    def physics_step(self, command: np.ndarray) -> None:
+        self.link.step(command[0])
+
+    def physics_state(self) -> DroneState:
+        return self.link.state()
+
+    def physics_close(self) -> None:
+        if getattr(self, "link", None) is not None:
+            self.link.close()
