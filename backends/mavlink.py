@@ -34,6 +34,10 @@ class MavlinkRaceEnv(DroneRacingEnv):
     options_model = MavlinkOptions
     #: The simulator flies one drone: the conformance checks build one-drone envs.
     max_envs: ClassVar[int] = 1
+    #: It needs a running peer: the contract tests skip it with this reason.
+    requires_simulator: ClassVar[str] = (
+        "needs a simulator: tests/test_bridge_mavlink.py runs `icarus check-backend mavlink` "
+        "against `icarus sim-server --lockstep`")
 
     def physics_init(self) -> None:
         if self.num_envs != 1:

@@ -367,6 +367,9 @@ class _Problem:
         self.dt = 1.0 / rec.physics_hz
         self.lower = np.zeros(len(names))
         self.lower[[i for i, n in enumerate(names) if n[0] == "thrust_to_weight"]] = 1.01
+        # a rate loop's gain must stay > 0 (a drone file's rule), also on an axis the
+        # flight hardly excites (a straight course's roll and yaw)
+        self.lower[[i for i, n in enumerate(names) if n[1] == "rate_gain"]] = 0.1
         # finite-difference steps: a time constant needs about a physics step to show
         self.is_tau = np.array([n[1].startswith("motor_time_constant") for n in names])
 

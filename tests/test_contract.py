@@ -20,6 +20,8 @@ def test_backend_conforms(backend: str, check: str) -> None:
     from icarus.registry import get_backend
 
     cls = get_backend(backend)
+    if getattr(cls, "requires_simulator", None):  # a peer to talk to: its own tests start one
+        pytest.skip(cls.requires_simulator)
     result = run_check(backend, check, resolve_drone(cls.default_drone or "racer"))
     if check in cls.known_deviations:
         assert not result.passed, (f"{backend}/{check} passes now: remove it from "

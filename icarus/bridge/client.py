@@ -153,6 +153,7 @@ class PeerLink:
         self._offsets: deque = deque()  # (arrival, peer_time - arrival)
         self._last_contact: float | None = None
         self._acks: dict[int, object] = {}
+        self.sent: deque = deque(maxlen=256)  # (local time, CTBR command) of each command
         self._sent_heartbeat = 0.0
         self._sequence = 0
         self.lockstep = False
@@ -271,14 +272,14 @@ class PeerLink:
             self.pose = Pose(local[0], attitude[0], local[1], attitude[1], peer_time, arrival)
         self._peer_clock(peer_time, arrival)
 
-    def _wait(self, done, timeout: float, what: str) -> None:
+    def _wait(self, done, timeout: float, what: str, hint: str = "") -> None:
         """Poll until ``done()``; after ``timeout`` s one line naming the peer and ``what``."""
         end = time.monotonic() + timeout
         while not done():
             left = end - time.monotonic()
             if left <= 0:
                 raise IcarusUserError(f"the simulator at {self.name} did not answer {what} "
-                                      f"within {timeout:g} s")
+                                      f"within {timeout:g} s{hint}")
             self.poll(min(left, 0.05))
 
     # --- connection -------------------------------------------------------------------
@@ -290,8 +291,8 @@ class PeerLink:
         self._sent_heartbeat = time.monotonic()
         try:
             self._wait(lambda: self.last_heartbeat is not None, o.connect_timeout,
-                       "with a HEARTBEAT (is it running at that address? `icarus sim-server "
-                       f"--port {self.peer[1]}` starts one on loopback)")
+                       "with a HEARTBEAT", "; is it running at that address? (`icarus "
+                       f"sim-server --port {self.peer[1]}` starts one on loopback)")
         except IcarusUserError:
             self.close()
             raise
@@ -397,6 +398,7 @@ class PeerLink:
 
     def command(self, command: np.ndarray, sequence: int = 0) -> None:
         """Send one CTBR command (ICARUS units) as SET_ATTITUDE_TARGET."""
+        self.sent.append((time.monotonic(), np.array(command[:4], dtype=np.float64)))
         thrust = float(np.clip(command[0] / self.drone.max_collective_accel, 0.0, 1.0))
         rates = flip(command[1:4])
         rates[0] *= self.options.roll_sign

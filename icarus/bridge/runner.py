@@ -64,6 +64,12 @@ def failsafe(link: PeerLink, reason: str, descent_rate: float, duration: float,
                    else np.zeros(2))
     vz = float(pose.velocity[2]) if pose is not None else 0.0
     start = time.monotonic()
+    if pose is not None:  # the commands sent since the last pose moved the drone on
+        sent = [(t, c) for t, c in link.sent if t > pose.arrival]
+        for (t, c), until in zip(sent, [t for t, _ in sent[1:]] + [start], strict=True):
+            roll += c[1] * (until - t)
+            pitch += c[2] * (until - t)
+            vz += (c[0] * math.cos(roll) * math.cos(pitch) - GRAVITY) * (until - t)
     commands = 0
     landed = False
     next_tick = start

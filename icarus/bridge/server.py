@@ -526,8 +526,12 @@ class SimServer:
                     packet = SetState.unpack(data)
                 except PacketError:
                     return
+                # a finished race's last status first: the reset may come before the stream
+                # told the client (a client that saw the last gate itself)
+                final = [world.race_status_message(0)] if world.finish_ns >= 0 else []
                 world.teleport(_state_from(packet), packet.seed)
-                self._send([world.imu_message(), *world.reply(packet.request_id)], sender)
+                self._send([*final, world.imu_message(), *world.reply(packet.request_id)],
+                           sender)
             elif data[:1] == bytes([RACE_STATUS_TYPE]):
                 pass  # our own kind of packet echoed back: nothing to do
         elif kind == "TIMESYNC" and message.tc1 == 0:
