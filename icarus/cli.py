@@ -413,7 +413,8 @@ def eval_cmd(
     _check_picture_options(plot, video, video_episode, episodes)
     if json_out is not None and json_out.is_dir():
         raise IcarusUserError(f"--json {json_out} is a directory; give a file name")
-    with eval_progress(episodes, MAX_BATCH, env_config.episode_time,
+    batch = min(MAX_BATCH, getattr(backend_cls, "max_envs", None) or MAX_BATCH)
+    with eval_progress(episodes, batch, env_config.episode_time,
                        1.0 / env_config.control_hz, disable=quiet) as bar:
         results = evaluate(
             lambda n: make_env(backend, track_obj, num_envs=n, seed=seed, config=env_config),
@@ -424,6 +425,7 @@ def eval_cmd(
             record_paths=plot is not None or video is not None,
             progress=bar.episode_done,
             tracks=many["tracks"] if many else None,
+            max_batch=batch,
         )
     report = summarize(
         results,

@@ -53,8 +53,10 @@ def evaluate(
     record_paths: bool = False,
     progress: Callable[[int], None] | None = None,
     tracks: list | None = None,
+    max_batch: int = MAX_BATCH,
 ) -> list[EpisodeResult]:
-    """Run ``episodes`` episodes; ``env_factory(n)`` makes an env of ``n`` drones.
+    """Run ``episodes`` episodes; ``env_factory(n)`` makes an env of ``n`` drones, at most
+    ``max_batch`` (a simulator that flies one drone: 1, rounds one after another).
 
     ``tracks``: one track per episode (episode k flies ``tracks[k]``; ``track_id`` is then
     k), for evaluations over many tracks; otherwise the env's own track source decides."""
@@ -64,7 +66,7 @@ def evaluate(
     round_index = 0
     while len(results) < episodes:
         start = len(results)
-        n = min(MAX_BATCH, episodes - start)
+        n = min(max_batch, episodes - start)
         env = env_factory(n)
         try:
             if tracks is not None:

@@ -191,3 +191,18 @@ def test_a_dropped_peer_triggers_the_failsafe_within_half_a_second(tmp_path):
     # levelled and sinking at about the descent rate, in the server's own truth
     assert max(max(abs(r["roll"]), abs(r["pitch"])) for r in late) < 0.15
     assert all(-1.6 < r["vz"] < -0.4 for r in late), [round(r["vz"], 2) for r in late]
+
+
+def test_eval_flies_a_one_drone_simulator_episode_after_episode(tmp_path):
+    """`icarus eval --backend mavlink` flies its episodes one at a time (the backend's
+    max_envs), not in a batch the simulator cannot hold."""
+    with sim_server("--lockstep") as port:
+        config = tmp_path / "mavlink.toml"
+        config.write_text(f'[env.backend_options]\naddress = "udp:127.0.0.1:{port}"\n')
+        out = tmp_path / "eval.json"
+        result = run_cli("eval", "--backend", "mavlink", "--config", str(config),
+                         "--track", "straight-3", "--episodes", "2", "--episode-time", "6",
+                         "--json", str(out), "--quiet", timeout=150)
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = json.loads(out.read_text())
+    assert report["episodes"] == 2 and report["metrics"]["success_rate_pct"] == 100.0
