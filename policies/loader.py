@@ -23,6 +23,9 @@ SHIPPED_PILOTS: dict[str, str] = {
     "pretrained": "straight3.npz",
     "crazyflow-straight3": "crazyflow-straight3.npz",
     "generalist": "generalist.npz",
+    # course pilots of the racing benchmark (configs/racing/, docs/results.md "Racing")
+    "circle-8-racer": "circle-8-racer.npz",
+    "circle-8-aigp": "circle-8-aigp.npz",
 }
 PRETRAINED = PILOTS_DIR / SHIPPED_PILOTS["pretrained"]
 
