@@ -24,6 +24,8 @@ SHIPPED_PILOTS: dict[str, str] = {
     "crazyflow-straight3": "crazyflow-straight3.npz",
     "generalist": "generalist.npz",
     # course pilots of the racing benchmark (configs/racing/, docs/results.md "Racing")
+    "split-s-racer": "split-s-racer.npz",
+    "split-s-aigp": "split-s-aigp.npz",
     "circle-8-racer": "circle-8-racer.npz",
     "circle-8-aigp": "circle-8-aigp.npz",
 }
