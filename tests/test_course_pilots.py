@@ -1,0 +1,40 @@
+"""The shipped course pilots of the racing benchmark fly their own course and drone from
+the track's start, by name, as their files say (docs/results.md, "Racing")."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from icarus.cli import app
+from icarus.policies.loader import SHIPPED_PILOTS, pilot_file_meta
+
+COURSE_PILOTS = [name for name in SHIPPED_PILOTS
+                 if pilot_file_meta(name).get("track") in ("split-s", "circle-8",
+                                                           "grandprix-17")]
+
+
+def test_a_course_pilot_ships_for_each_benchmark_course():
+    courses = {pilot_file_meta(n)["track"] for n in COURSE_PILOTS}
+    assert courses == {"split-s", "circle-8", "grandprix-17"}
+    for name in COURSE_PILOTS:
+        meta = pilot_file_meta(name)
+        assert meta["command"].startswith("icarus train --config configs/racing/")
+        assert name == f"{meta['track']}-{meta['drone']}"
+
+
+@pytest.mark.parametrize("name", COURSE_PILOTS)
+def test_a_course_pilot_flies_its_course_by_name(name, tmp_path):
+    out = tmp_path / "eval.json"
+    result = CliRunner().invoke(app, ["eval", "--policy", name, "--episodes", "8",
+                                      "--seed", "0", "--json", str(out), "--quiet"],
+                                catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    report = json.loads(out.read_text())
+    meta = pilot_file_meta(name)
+    assert (report["track"], report["drone"]) == (meta["track"], meta["drone"])
+    # the weakest (split-s-aigp) finishes 78-87 % of 100 laps per seed (results.md); a
+    # broken export or the wrong course, drone or start flies 0 %
+    assert report["metrics"]["success_rate_pct"] >= 50.0, report["metrics"]
