@@ -23,7 +23,6 @@ the handshake of ``icarus.bridge.link``).
 from __future__ import annotations
 
 import csv
-import io
 import math
 import threading
 import time
@@ -157,6 +156,7 @@ class World:
         self.timesync = _Every(1.0)
         self.collision = _Every(250.0)
         self.camera = _Every(cfg.camera_hz)
+        self._renderer = None  # icarus.render.CourseRenderer, made by the first render
         for stream in (self.imu, self.pose, self.actuator, self.race_status_every,
                        self.heartbeat, self.timesync, self.collision, self.camera):
             stream.next = self.time_ns
@@ -312,37 +312,19 @@ class World:
         return out
 
     def render(self) -> bytes:
-        """A 640x360 JPEG: blank, or the gates' frames drawn from the camera's pose."""
-        from PIL import Image, ImageDraw
-
-        from ..camera import CameraConfig, project
+        """A 640x360 JPEG: blank, or the course from the drone's camera (``icarus.render``:
+        MuJoCo offscreen, the gates' orange frames on a dark ground)."""
+        from ..camera import CameraConfig
+        from ..render import CourseRenderer, encode_jpeg
 
         cam = CameraConfig()
-        image = Image.new("RGB", (cam.width, cam.height), (10, 10, 14))
         if self.cfg.camera == "render":
-            draw = ImageDraw.Draw(image)
-            s, ta = self.state, self.track
-            rotmat = quat_to_rotmat(s.quaternion)[0]
-            signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
-            order = np.argsort(-np.linalg.norm(ta.centers[0] - s.position[0], axis=1))
-            for g in order:
-                if not ta.valid[0, g]:
-                    continue
-                polygons = []
-                for half in (ta.half_size[0, g] + ta.frame_width[0, g], ta.half_size[0, g]):
-                    corners = (ta.centers[0, g] + half * (signs[:, :1] * ta.laterals[0, g]
-                                                          + signs[:, 1:] * ta.ups[0, g]))
-                    body = (corners - s.position[0]) @ rotmat
-                    uv, _ = project(body, cam)
-                    optical_ahead = (body @ np.array([1.0, 0.0, 0.0])) > 0.05
-                    polygons.append([tuple(p) for p in uv] if optical_ahead.all() else None)
-                if polygons[0] is not None:
-                    draw.polygon(polygons[0], fill=(255, 90, 30))
-                    if polygons[1] is not None:
-                        draw.polygon(polygons[1], fill=(10, 10, 14))
-        buffer = io.BytesIO()
-        image.save(buffer, format="JPEG", quality=70)
-        return buffer.getvalue()
+            if self._renderer is None:  # made here: its OpenGL context is this thread's
+                self._renderer = CourseRenderer(self.env.track, cam)
+            image = self._renderer(self.state.position[0], self.state.quaternion[0])
+        else:
+            image = np.full((cam.height, cam.width, 3), (10, 10, 14), dtype=np.uint8)
+        return encode_jpeg(image, quality=70)
 
 
 def _command_from(message, drone, roll_sign: int) -> np.ndarray | None:
