@@ -66,6 +66,9 @@ class DetectorConfig(BaseModel):
         1.5, gt=0, description="Inner opening side, m, for PnP (None: no PnP).")
     max_reprojection: float = Field(
         4.0, gt=0, description="PnP: corner reprojection error at most, px (+2 % of size).")
+    min_cut_area: float = Field(
+        400.0, ge=0, description="A frame cut by the image border counts from this size, "
+        "px^2 (inside its outer edge).")
     prior_radius: float = Field(
         40.0, gt=0, description="A prior matches an opening within this many px (or half "
         "the prior's extent, whichever is larger).")
@@ -75,8 +78,9 @@ class DetectorConfig(BaseModel):
 class DetectedGate:
     """One gate opening found in a frame."""
 
-    corners: np.ndarray  # (4, 2) px (u, v), front-view order (see the module docstring)
-    area: float  # px^2 of the opening
+    corners: np.ndarray | None  # (4, 2) px (u, v), front-view order; None: cut, not closed
+    area: float  # px^2 of the opening (0 when cut)
+    ring_area: float  # px^2 inside the frame's outer edge in the image (its apparent size)
     distance: float | None  # m, camera to the opening's centre (PnP), None without PnP
     reprojection: float | None  # px, PnP corner reprojection error
 
@@ -146,9 +150,42 @@ def _pnp(corners: np.ndarray, camera: CameraConfig, size: float) -> tuple[float,
     return float(np.linalg.norm(tvec)), error
 
 
+def _opening(contour: np.ndarray, camera: CameraConfig, config: DetectorConfig
+             ) -> DetectedGate | None:
+    """The gate opening a hole contour outlines, or None if it is not one."""
+    import cv2
+
+    area = float(cv2.contourArea(contour))
+    if area < config.min_area:
+        return None
+    hull = cv2.convexHull(contour)
+    quad = cv2.approxPolyN(hull, 4, ensure_convex=True).reshape(-1, 2).astype(np.float64)
+    if quad.shape != (4, 2):
+        return None
+    quad_area = float(cv2.contourArea(quad.astype(np.float32)))
+    if quad_area <= 0 or area / quad_area < config.min_fill:
+        return None
+    # OpenCV's pixel centres are at integers, icarus.camera's at half-integers (pixel i
+    # spans [i, i + 1)): +0.5 px, which leaves no bias on clean frames (measured: mean
+    # radial error -0.06 px over 48 corners)
+    corners = _refine_sides(contour, _order_front_view(quad))
+    if corners is None:
+        return None
+    corners = _order_front_view(corners + 0.5)
+    distance = reprojection = None
+    if config.gate_size is not None:
+        distance, reprojection = _pnp(corners, camera, config.gate_size)
+        extent = float(np.linalg.norm(corners[2] - corners[0]))
+        if not reprojection <= config.max_reprojection + 0.02 * extent:
+            return None
+    return DetectedGate(corners, area, 0.0, distance, reprojection)
+
+
 def find_gates(image: np.ndarray, camera: CameraConfig | None = None,
                config: DetectorConfig | None = None) -> list[DetectedGate]:
-    """Every gate opening in ``image`` ((H, W, 3) RGB uint8), largest first."""
+    """Every gate in ``image`` ((H, W, 3) RGB uint8), largest frame first: each opening
+    found, and each frame cut by the image border whose opening is not closed (``corners``
+    None: its corners are reported invisible, but it keeps its place in the size order)."""
     import cv2
 
     camera = camera or CameraConfig()
@@ -159,37 +196,29 @@ def find_gates(image: np.ndarray, camera: CameraConfig | None = None,
     mask = (((hue <= config.hue_low) | (hue >= config.hue_high))
             & (sat >= config.min_saturation) & (val >= config.min_value)).astype(np.uint8)
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-    found = []
+    found: list[DetectedGate] = []
     if hierarchy is None:
         return found
-    for contour, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True):
-        if parent < 0:  # an outer boundary, not a hole
+    links = hierarchy[0]
+    h, w = mask.shape
+    for k, (_, _, child, parent) in enumerate(links):
+        if parent >= 0:  # a hole: visited from its frame's outer boundary
             continue
-        area = float(cv2.contourArea(contour))
-        if area < config.min_area:
-            continue
-        hull = cv2.convexHull(contour)
-        quad = cv2.approxPolyN(hull, 4, ensure_convex=True).reshape(-1, 2).astype(np.float64)
-        if quad.shape != (4, 2):
-            continue
-        quad_area = float(cv2.contourArea(quad.astype(np.float32)))
-        if quad_area <= 0 or area / quad_area < config.min_fill:
-            continue
-        # OpenCV's pixel centres are at integers, icarus.camera's at half-integers (pixel i
-        # spans [i, i + 1)): +0.5 px, which leaves no bias on clean frames (measured: mean
-        # radial error -0.06 px over 48 corners)
-        corners = _refine_sides(contour, _order_front_view(quad))
-        if corners is None:
-            continue
-        corners = _order_front_view(corners + 0.5)
-        distance = reprojection = None
-        if config.gate_size is not None:
-            distance, reprojection = _pnp(corners, camera, config.gate_size)
-            extent = float(np.linalg.norm(corners[2] - corners[0]))
-            if not reprojection <= config.max_reprojection + 0.02 * extent:
-                continue
-        found.append(DetectedGate(corners, area, distance, reprojection))
-    found.sort(key=lambda g: -g.area)
+        ring_area = float(cv2.contourArea(contours[k]))
+        openings = []
+        while child >= 0:
+            gate = _opening(contours[child], camera, config)
+            if gate is not None:
+                openings.append(gate)
+            child = links[child][0]
+        for gate in openings:
+            found.append(DetectedGate(gate.corners, gate.area, ring_area, gate.distance,
+                                      gate.reprojection))
+        x, y, bw, bh = cv2.boundingRect(contours[k])
+        cut = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
+        if not openings and cut and ring_area >= config.min_cut_area:
+            found.append(DetectedGate(None, 0.0, ring_area, None, None))
+    found.sort(key=lambda g: (-g.ring_area, -g.area))
     return found
 
 
@@ -243,6 +272,8 @@ def select_gates(gates: list[DetectedGate], camera: CameraConfig | None = None,
             radius = max(config.prior_radius, 0.5 * float(np.ptp(want, axis=0).max()))
             best = None
             for i in free:
+                if gates[i].corners is None:
+                    continue
                 for order in _SYMMETRIES:
                     cost = float(np.linalg.norm(gates[i].corners[order][seen] - want,
                                                 axis=1).mean())
@@ -259,7 +290,8 @@ def select_gates(gates: list[DetectedGate], camera: CameraConfig | None = None,
         if not free:
             break
         i = free.pop(0)
-        out[slot] = _features(gates[i].corners, camera)
+        if gates[i].corners is not None:  # a cut frame: its corners stay invisible
+            out[slot] = _features(gates[i].corners, camera)
     return out
 
 
