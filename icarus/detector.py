@@ -15,7 +15,11 @@
 4. **rejection**: a hole too small (``min_area``), not filling its 4-gon (``min_fill``: a
    hole cut by a nearer frame) or, with the gate's known size, one a square cannot have
    made (PnP, ``cv2.SOLVEPNP_IPPE_SQUARE``: corner reprojection error above
-   ``max_reprojection`` px) is dropped. PnP also gives each opening's distance.
+   ``max_reprojection`` px; the check does not depend on the size, the distance does) is
+   dropped. PnP also gives each opening's distance;
+5. **frames cut by the image border**: a frame that touches the border with no closed
+   opening (a near gate partly out of view) is kept as a gate with no corners, so it keeps
+   its place in the size order below (its corners read invisible).
 
 ``select_gates(gates, camera, prior)`` turns the openings into the deployable observation's
 ``gate0_corners`` and ``gate1_corners`` (``(2, 4, 3)``: ``(u_n, v_n, visible)``, the
@@ -28,8 +32,9 @@ convention of ``icarus.camera.corner_features``). The target is chosen:
   the order (of the 8 symmetries of a square) that fits the prior best, so a detector that
   tracks keeps the corner order it started with;
 - **without one** (or when the prior's slot is empty or matches nothing), by size: the
-  largest remaining opening (the nearest gate of equal size) is the target, the next
-  largest the gate after it, corners in the front-view order above.
+  gate whose frame covers the most pixels (the nearest, for gates of equal size; a cut
+  frame included) is the target, the next the gate after it, corners in the front-view
+  order above.
 
 ``GateDetector`` bundles both with its settings; ``GateTracker`` feeds each frame's output
 back as the next frame's prior.
