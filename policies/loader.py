@@ -28,6 +28,7 @@ SHIPPED_PILOTS: dict[str, str] = {
     "split-s-aigp": "split-s-aigp.npz",
     "circle-8-racer": "circle-8-racer.npz",
     "circle-8-aigp": "circle-8-aigp.npz",
+    "grandprix-17-racer": "grandprix-17-racer.npz",
     "grandprix-17-aigp": "grandprix-17-aigp.npz",
 }
 PRETRAINED = PILOTS_DIR / SHIPPED_PILOTS["pretrained"]
