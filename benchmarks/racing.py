@@ -7,8 +7,9 @@
 For each course and drone: the optimal lap (`icarus optimal`, quadrotor model), the
 scripted pilot's lap, and each learned pilot given with --pilot (a run directory or a
 shipped pilot name, flown with its own env config), each with its ratio to the optimum
-and its success over --episodes episodes on each eval seed. Episodes get 90 s (the
-scripted pilot needs about 56 s on grandprix-17). Writes
+and its success over --episodes episodes on each eval seed. A learned pilot flies with
+its own episode time (its observation has the time fraction), the scripted pilot gets
+90 s (it needs about 56 s on grandprix-17). Writes
 benchmarks/results/racing.json and prints the Markdown table of docs/results.md.
 """
 
@@ -30,9 +31,13 @@ def _fly(course: str, drone: str, policy: str, episodes: int, seed: int) -> dict
 
     run_env = run_env_table(policy)
     # every pilot flies the row's nominal drone from the track's start pose (a lap is timed
-    # from there; a learned pilot's training may have started at random gates)
-    config = env_config_from(None, run_env[0] if run_env else None, drone=drone,
-                             episode_time=90.0, randomize={}, random_start_gate=False)
+    # from there; a learned pilot's training may have started at random gates), a learned
+    # one with its own episode time (the observation's time fraction depends on it), the
+    # scripted one with 90 s
+    env = run_env[0] if run_env else {}
+    config = env_config_from(None, env, drone=drone,
+                             episode_time=None if "episode_time" in env else 90.0,
+                             randomize={}, random_start_gate=False)
     results = evaluate(lambda n: make_env("mujoco", course, num_envs=n, seed=seed,
                                           config=config),
                        lambda env: load_policy(policy, env, warn=lambda m: None),
