@@ -410,6 +410,13 @@ def eval_cmd(
             warned.add(message)
             err_console.print(f"warning: {message}", highlight=False, markup=False,
                               soft_wrap=True)
+    trained_time = (run_env[0].get("episode_time") if run_env else None)
+    if episode_time is not None and trained_time is not None and \
+            abs(float(trained_time) - episode_time) > 1e-9:
+        warn_once(f"{policy} trained with {float(trained_time):g} s episodes and reads the "
+                  f"time fraction of its episode; with --episode-time {episode_time:g} its "
+                  "clock runs differently, so it may not fly as it did in training (drop "
+                  "--episode-time to fly it with its own)")
     _check_picture_options(plot, video, video_episode, episodes)
     if json_out is not None and json_out.is_dir():
         raise IcarusUserError(f"--json {json_out} is a directory; give a file name")

@@ -81,6 +81,10 @@ def test_a_course_pilot_flies_its_own_course_and_drone_by_default(tmp_path):
     report = json.loads(out.read_text())
     assert (report["track"], report["drone"]) == ("straight-3", "racer")
     assert Path(pilot).is_file()
+    result = runner.invoke(app, ["eval", "--policy", str(pilot), "--episodes", "1",
+                                 "--episode-time", "9", "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert "trained with 5 s episodes" in result.output and "--episode-time 9" in result.output
 
 
 def test_ship_pilot_refuses_what_is_not_a_pilot_file(tmp_path):
