@@ -401,7 +401,8 @@ def eval_cmd(
         ("random_start_gate", random_start_gate), ("no_randomize", no_randomize or None))
         if v is not None]
     env_source = " < ".join(
-        ["defaults"] + ([f"run {run_env[1]}"] if run_env else [])
+        ["defaults"] + ([f"{'pilot file' if Path(run_env[1]).suffix == '.npz' else 'run'} "
+                      f"{run_env[1]}"] if run_env else [])
         + ([f"--config {config}"] if config else []) + ([" ".join(given)] if given else []))
     warned: set[str] = set()
 
