@@ -36,6 +36,7 @@ def test_moving_and_turning_the_track_leaves_the_success_unchanged(name):
     docs/results.md."""
     track = get_track(name)
     base = _success(track)
+    assert base >= 50.0, base  # a pilot that flies neither copy would pass the comparison
     moved = [track.transformed((20.0, 0.0, 0.0), math.pi / 2, name=f"{name}-turned"),
              track.transformed((0.0, 2.0, 0.0), 0.0, name=f"{name}-side"),
              track.transformed((-20.0, 0.0, 0.0), 0.0, name=f"{name}-back")]
