@@ -396,7 +396,7 @@ def eval_cmd(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,
     )
-    given = [f"--{k.replace('_', '-')}" for k, v in (
+    given = [f"--{'no-' if v is False else ''}{k.replace('_', '-')}" for k, v in (
         ("drone", drone), ("episode_time", episode_time),
         ("random_start_gate", random_start_gate), ("no_randomize", no_randomize or None))
         if v is not None]
