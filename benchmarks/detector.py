@@ -204,9 +204,11 @@ def main() -> None:
         reported = (np.array(feats[m])[..., 2] > 0.5).any(axis=(1, 2))
         results[m]["frames_without_truth"] = int(frames_empty.sum())
         results[m]["frames_without_truth_with_a_detection"] = int((frames_empty & reported).sum())
+    from icarus.bench import provenance
+
     out = {
-        "command": "python benchmarks/detector.py " + " ".join(
-            f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
+        **provenance("python benchmarks/detector.py " + " ".join(
+            f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out")),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                     "gl": os.environ.get("MUJOCO_GL"), "note": "no GPU: MuJoCo EGL on llvmpipe"},
         "frames": len(gts), "tracks": list(TRACKS), "flights": flights,
