@@ -36,6 +36,12 @@ def adversarial(step: int, rng: np.random.Generator, n: int) -> np.ndarray:
 
 @pytest.mark.parametrize("backend", backend_names())
 def test_fuzz_backend(backend, tmp_path, monkeypatch):
+    from icarus.registry import get_backend
+
+    if getattr(get_backend(backend), "requires_simulator", None):
+        # a peer to talk to (mavlink): its own tests fly it against sim-server, and
+        # check-backend's robustness check runs through it there
+        pytest.skip(get_backend(backend).requires_simulator)
     monkeypatch.chdir(tmp_path)  # engines may log warnings (MUJOCO_LOG.TXT) into the cwd
     per_backend = TOTAL_ENV_STEPS // len(backend_names())
     env = icarus.make_env(backend, "circle-8", num_envs=NUM_ENVS, seed=0,
