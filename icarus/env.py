@@ -556,7 +556,7 @@ class DroneRacingEnv(VectorEnv):
         path = self.config.start_trajectory
         if path is None:
             return None
-        from .optimal import OptimalResult
+        from .optimal import OptimalResult, _gates_of_course
 
         lap = OptimalResult.load(path, "start_trajectory")
         if track is None:
@@ -569,8 +569,7 @@ class DroneRacingEnv(VectorEnv):
                 f"{track.name!r} has {track.course_length} passages; solve it with "
                 f"`icarus optimal --track {track.name} --out {path}`")
         at_gates, _, _, _ = lap.state_at(np.asarray(lap.gate_times))
-        gates = [track.gates[i % track.num_gates] for i in range(track.course_length)]
-        for i, (g, p) in enumerate(zip(gates, at_gates, strict=True)):
+        for i, (g, p) in enumerate(zip(_gates_of_course(track), at_gates, strict=True)):
             miss = float(np.linalg.norm(p - np.asarray(g.position)))
             if miss > g.size:
                 raise IcarusUserError(
