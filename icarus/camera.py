@@ -16,6 +16,7 @@ corner, each frame) model a detector.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -37,6 +38,16 @@ class CameraConfig(BaseModel):
     latency: float = Field(0.0, ge=0, le=1, description="Capture to observation, s.")
     pixel_noise: float = Field(0.0, ge=0, le=100, description="Corner noise std, px.")
     dropout: float = Field(0.0, ge=0, le=1, description="Chance a corner is not detected.")
+    source: Literal["model", "frames"] = Field(
+        "model", description="'model': the true corners projected (with pixel_noise and "
+        "dropout); 'frames': rendered JPEG frames through the gate detector (icarus.vision: "
+        "about 40 ms a frame, for evaluation).")
+    frame_depth: float = Field(0.05, gt=0, le=2, description="source = 'frames': the gate "
+                               "frames' thickness, m (the competition's: 0.26).")
+    jpeg_quality: int = Field(80, ge=1, le=100, description="source = 'frames': JPEG quality.")
+    target: Literal["tracker", "size"] = Field(
+        "tracker", description="source = 'frames': the target gate is tracked from the last "
+        "frame with the active gate index ('tracker') or is the largest in view ('size').")
 
 
 def body_to_optical(tilt_deg: float) -> np.ndarray:

@@ -354,6 +354,11 @@ def eval_cmd(
         bool, typer.Option("--allow-seed-overlap",
                            help="With --tracks: fly track seeds the pilot trained on.")
     ] = False,
+    from_frames: Annotated[
+        bool, typer.Option("--from-frames", help="A deployable pilot reads gate corners "
+                           "detected in rendered JPEG frames ([env.camera] source = "
+                           "'frames'; about 40 ms a frame) instead of the camera model.")
+    ] = False,
     optimal: Annotated[
         Path | None, typer.Option(help="An `icarus optimal --out` trajectory (.npz) of this "
                                        "track: report the time lost per segment to it, and "
@@ -396,9 +401,18 @@ def eval_cmd(
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,
     )
+    if from_frames:
+        if env_config.observation != "deployable":
+            raise IcarusUserError(
+                f"--from-frames: {policy} reads the {env_config.observation!r} observation; "
+                "frames give the deployable observation's gate corners (a pilot trained with "
+                "[env] observation = 'deployable')")
+        env_config = env_config.model_copy(update={"camera": env_config.camera.model_copy(
+            update={"source": "frames"})})
     given = [f"--{'no-' if v is False else ''}{k.replace('_', '-')}" for k, v in (
         ("drone", drone), ("episode_time", episode_time),
-        ("random_start_gate", random_start_gate), ("no_randomize", no_randomize or None))
+        ("random_start_gate", random_start_gate), ("no_randomize", no_randomize or None),
+        ("from_frames", from_frames or None))
         if v is not None]
     env_source = " < ".join(
         ["defaults"] + ([f"{'pilot file' if Path(run_env[1]).suffix == '.npz' else 'run'} "
@@ -531,8 +545,9 @@ def train(
     drone: Annotated[str | None, typer.Option(help=DRONE_HELP + " Sets [env] drone.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar or table.")] = False,
 ) -> None:
-    """Train a PPO pilot; the run directory gets config, TensorBoard logs, checkpoints,
-    the final model and an evaluation report (eval.json)."""
+    """Train a pilot (PPO, or DAgger from a teacher with [train] method = "dagger"); the run
+    directory gets config, TensorBoard logs, checkpoints, the final model and an
+    evaluation report (eval.json)."""
     from .config import GENERATED, load_run_config
     from .registry import get_backend
     from .tracks import get_track
@@ -557,7 +572,12 @@ def train(
     if out is None:
         out = Path("runs") / f"{Path(t.track).stem}-seed{t.seed}"
     try:
-        run = run_training(run_config, out, resume=resume is not None, quiet=quiet)
+        if t.method == "dagger":
+            from .training.distill import distill
+
+            run = distill(run_config, out, resume=resume is not None, quiet=quiet)
+        else:
+            run = run_training(run_config, out, resume=resume is not None, quiet=quiet)
     except TrainingInterrupted as exc:  # Ctrl-C or SIGTERM: a checkpoint was saved
         err_console.print(str(exc), highlight=False, markup=False, soft_wrap=True)
         raise typer.Exit(exc.exit_code) from None
@@ -566,7 +586,7 @@ def train(
         if not quiet:
             print_report(report)
     if not quiet:
-        console.print(f"run written to {out} ({int(run.model.num_timesteps)} steps, "
+        console.print(f"run written to {out} ({run.steps} steps, "
                       f"{run.wall_time:.0f} s of training); pilot: {out / 'pilot.npz'}")
 
 

@@ -30,6 +30,10 @@ class TrainConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
+    method: Literal["ppo", "dagger"] = Field(
+        "ppo", description="'ppo': reinforcement learning (SB3 PPO); 'dagger': distil the "
+        "state-based teacher of [distill] into a pilot of this env's observation "
+        "(icarus.training.distill).")
     backend: str = Field("mujoco", description="Physics backend (see `icarus backends`).")
     track: str = Field(
         "straight-3",
@@ -104,12 +108,50 @@ class TrainConfig(BaseModel):
     @model_validator(mode="after")
     def _batch_fits(self) -> TrainConfig:
         rollout = self.num_envs * self.n_steps
-        if self.batch_size > rollout:
+        if self.method == "ppo" and self.batch_size > rollout:
             raise ValueError(
                 f"batch_size ({self.batch_size}) exceeds the rollout num_envs x n_steps "
                 f"({self.num_envs} x {self.n_steps} = {rollout}); lower it to at most {rollout}"
             )
         return self
+
+
+class DistillConfig(BaseModel):
+    """``[distill]``: teacher-student distillation (DAgger) for ``[train] method = "dagger"``.
+
+    Each iteration flies ``rollout_steps`` control steps in every env with a mixture of
+    teacher and student (each env, each step: the teacher with probability ``beta``),
+    labels every visited state with the teacher's action, adds the pairs to the dataset
+    (the newest ``buffer_size`` kept) and fits the student to the dataset by ``updates``
+    Adam steps of mean squared error. ``beta`` starts at ``beta`` and is multiplied by
+    ``beta_decay`` after each iteration. The student's network and observation
+    normalization follow [train] (``net_arch``, ``activation``, ``clip_obs``).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    teacher: str | None = Field(
+        None, description="The state-based pilot to distil: a shipped name (`icarus pilots`) "
+        "or a pilot file / run directory; it reads its own 39-D observation of the true "
+        "state.")
+    beta: float = Field(1.0, ge=0, le=1, description="Teacher's share of the first iteration.")
+    beta_decay: float = Field(0.5, ge=0, le=1, description="beta's factor per iteration.")
+    rollout_steps: int = Field(64, ge=1, le=10_000,
+                               description="Control steps per env per iteration.")
+    buffer_size: int = Field(2_000_000, ge=1_000, le=50_000_000,
+                             description="State-action pairs kept (newest).")
+    updates: int = Field(60, ge=1, le=100_000, description="Adam steps per iteration.")
+    batch_size: int = Field(2048, ge=16, le=1_000_000, description="Minibatch of an update.")
+    learning_rate: float = Field(1e-3, gt=0, le=1, description="Adam's step size.")
+    history: int = Field(
+        1, ge=1, le=64, description="Observations the student reads: this step's and the "
+        "history - 1 before it, newest first (zeros before the episode's start); the pilot "
+        "file records it and keeps the stack when flown.")
+    recurrent: int = Field(
+        0, ge=0, le=4096, description="Hidden units of a GRU student (0: an MLP). Its memory "
+        "is its own; it trains through time on the rollout chunks.")
+    history_stride: int = Field(
+        1, ge=1, le=100, description="Control steps between the stacked observations.")
 
 
 class CurriculumConfig(BaseModel):
@@ -215,6 +257,7 @@ class RunConfig(BaseModel):
     train: TrainConfig = Field(default_factory=TrainConfig)
     curriculum: CurriculumConfig = Field(default_factory=CurriculumConfig)
     tracks: TracksConfig = Field(default_factory=TracksConfig)
+    distill: DistillConfig = Field(default_factory=DistillConfig)
 
     @model_validator(mode="after")
     def _one_curriculum(self) -> RunConfig:
@@ -222,6 +265,17 @@ class RunConfig(BaseModel):
             raise ValueError(
                 "[curriculum] (gate-count stages) and track = 'generated' do not combine; "
                 "for generated tracks use [tracks] levels and sampling = 'learning_progress'")
+        if self.train.method == "dagger":
+            if self.distill.teacher is None:
+                raise ValueError(
+                    "[train] method = 'dagger' needs a teacher: set [distill] teacher to a "
+                    "shipped pilot (`icarus pilots`) or a pilot file")
+            if self.curriculum.enabled:
+                raise ValueError("[train] method = 'dagger' trains on one track or on "
+                                 "generated tracks; drop [curriculum] enabled")
+            if self.train.critic == "privileged":
+                raise ValueError("[train] critic = 'privileged' is PPO's asymmetric "
+                                 "actor-critic; DAgger has no critic, drop it")
         return self
 
     def track_source(self, track: str | None = None):
@@ -237,7 +291,7 @@ class RunConfig(BaseModel):
 
 
 TABLES = {"env": EnvConfig, "train": TrainConfig, "curriculum": CurriculumConfig,
-          "tracks": TracksConfig}
+          "tracks": TracksConfig, "distill": DistillConfig}
 
 
 def read_config_tables(config_file: Path) -> dict[str, Any]:

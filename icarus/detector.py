@@ -74,6 +74,10 @@ class DetectorConfig(BaseModel):
     min_cut_area: float = Field(
         400.0, ge=0, description="A frame cut by the image border counts from this size, "
         "px^2 (inside its outer edge).")
+    frame_ratio: float = Field(
+        1.2, gt=1, le=10, description="A gate's outer edge over its opening side (ICARUS's "
+        "tracks: (1.0 + 2 x 0.1) / 1.0; the competition's: 2.7 / 1.5): the apparent size of "
+        "gates whose frames merge in the image or are cut by its border.")
     prior_radius: float = Field(
         40.0, gt=0, description="A prior matches an opening within this many px (or half "
         "the prior's extent, whichever is larger).")
@@ -211,18 +215,28 @@ def find_gates(image: np.ndarray, camera: CameraConfig | None = None,
             continue
         ring_area = float(cv2.contourArea(contours[k]))
         openings = []
+        orange = ring_area
         while child >= 0:
+            orange -= float(cv2.contourArea(contours[child]))
             gate = _opening(contours[child], camera, config)
             if gate is not None:
                 openings.append(gate)
             child = links[child][0]
-        for gate in openings:
-            found.append(DetectedGate(gate.corners, gate.area, ring_area, gate.distance,
-                                      gate.reprojection))
         x, y, bw, bh = cv2.boundingRect(contours[k])
         cut = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
-        if not openings and cut and ring_area >= config.min_cut_area:
-            found.append(DetectedGate(None, 0.0, ring_area, None, None))
+        r2 = config.frame_ratio ** 2
+        alone = len(openings) == 1 and not cut
+        for gate in openings:
+            # one whole gate: its outer edge; frames merged in the image or cut by the border
+            # (a near gate's frame across a far one): each opening's own frame, from its area
+            found.append(DetectedGate(gate.corners, gate.area,
+                                      ring_area if alone else gate.area * r2, gate.distance,
+                                      gate.reprojection))
+        if cut:  # orange no opening explains: a near frame cut by the border, not closed
+            unexplained = orange - sum(g.area for g in openings) * (r2 - 1)
+            size = unexplained * r2 / (r2 - 1)
+            if size >= config.min_cut_area and (not openings or unexplained > 0.5 * orange):
+                found.append(DetectedGate(None, 0.0, size, None, None))
     found.sort(key=lambda g: (-g.ring_area, -g.area))
     return found
 

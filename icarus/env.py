@@ -239,6 +239,12 @@ class DroneRacingEnv(VectorEnv):
         self._track_id = np.zeros(n, dtype=np.int64)
         self._track_level = np.zeros(n, dtype=np.int64)
         self.set_track(track)
+        if self.config.observation == "deployable" and self.config.camera.source == "frames":
+            from .vision import RenderedCorners  # corners from rendered frames
+
+            first = next((t for t in self.env_tracks if t is not None), None)
+            self._frame_source = RenderedCorners(self.config.camera, n,
+                                                 first.gates[0] if first else None)
         self.physics_init()
 
     # --- the backend contract ---------------------------------------------------------
@@ -390,6 +396,8 @@ class DroneRacingEnv(VectorEnv):
             angular_velocity=state.angular_velocity,
             dt=self.control_dt,
             done=done,
+            view_angle=self._view_angle(state, ta.centers[rows, target])
+            if self.config.reward.perception > 0 else None,
         )
         new_target = self._course_index % ta.num_gates
         self._potential = potential_after
@@ -421,6 +429,7 @@ class DroneRacingEnv(VectorEnv):
             "episode_time": elapsed,
             "start_gate": self._start_index.copy(),
             "speed_at_gates_sum": self._gate_speed_sum.copy(),
+            "position": state.position.copy(),  # world, m, before any reset of this step
             "episode_done": done,
         }
         if not self.track_source.fixed:  # which track each env flew this step
@@ -443,6 +452,8 @@ class DroneRacingEnv(VectorEnv):
         return obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
+        if getattr(self, "_frame_source", None) is not None:
+            self._frame_source.close()
         self.physics_close()
         super().close(**kwargs)
 
@@ -533,6 +544,12 @@ class DroneRacingEnv(VectorEnv):
             return self.track_source.track
         raise RuntimeError(
             f"this env flies a track per env ({self.track_source.name}); read env.env_tracks[i]")
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 3) the drones' world positions now, m (a copy: what an observation without
+        position cannot tell an evaluation)."""
+        return self._state.position.copy()
 
     def _assign_tracks(self, ids: np.ndarray, first: bool) -> None:
         """New tracks for envs ``ids`` from the track source (nothing to do when fixed)."""
@@ -662,6 +679,8 @@ class DroneRacingEnv(VectorEnv):
         if self.config.observation == "deployable":
             self._shown[ids] = 0.0
             self._shown_age[ids] = 0.0
+            if self._frame_source is not None:
+                self._frame_source.reset(ids)
         self._potential[ids] = progress_potential(
             start.position, ta.centers[ids, target], ta.normals[ids, target],
             self.config.reward.progress_mode,
@@ -717,18 +736,34 @@ class DroneRacingEnv(VectorEnv):
             self._obs[ids] = out
         return self._obs
 
-    def privileged_observation(self) -> np.ndarray:
-        """(N, 39 + D) what a critic may see that a pilot may not: the gate-frame 39-D
-        observation of the true state (no sensor noise) and the episode's randomization
-        draws (D values, fields in sorted order; none without randomization)."""
+    def _view_angle(self, state: DroneState, target_centre: np.ndarray) -> np.ndarray:
+        """(N,) angle (rad) between the camera's optical axis and the direction to each
+        env's target gate centre (the perception reward's)."""
+        from .camera import body_to_optical
+
+        axis = body_to_optical(self.config.camera.tilt_deg)[2]  # optical forward, body frame
+        rel = world_to_body(quat_to_rotmat(state.quaternion), target_centre - state.position)
+        cos = rel @ axis / np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
+        return np.arccos(np.clip(cos, -1.0, 1.0))
+
+    def state_observation(self, kind: str = "gate_frame") -> np.ndarray:
+        """(N, 39) the ``race39`` or ``gate_frame`` observation of the true state (no sensor
+        noise), whatever this env's own observation is: what a privileged critic or a
+        state-based teacher (distillation, ``icarus.training.distill``) reads. No side
+        effects on the env."""
+        if kind not in ("race39", "gate_frame"):
+            raise IcarusUserError(
+                f"state observation {kind!r}: use 'race39' or 'gate_frame' (a 39-D "
+                "observation of the true state)")
         ta, s = self.track_batch, self._state
         rows = self._rows
         rotmat = quat_to_rotmat(s.quaternion)
         course_index, steps = self._course_index, self._steps
         ahead = lookahead_gates(course_index, ta.course_length, ta.num_gates, LOOKAHEAD_GATES)
-        position, velocity, rpy = gate_frame_view(s.position, s.velocity,
-                                                  quat_to_euler(s.quaternion),
-                                                  *self._frames(rows, course_index))
+        position, velocity, rpy = s.position, s.velocity, quat_to_euler(s.quaternion)
+        if kind == "gate_frame":
+            position, velocity, rpy = gate_frame_view(position, velocity, rpy,
+                                                      *self._frames(rows, course_index))
         out = np.empty((self.num_envs, 39), dtype=np.float32)
         build_observation(
             out, position=position, velocity=velocity, rotmat=rotmat, rpy=rpy,
@@ -740,6 +775,13 @@ class DroneRacingEnv(VectorEnv):
             time_fraction=np.minimum(steps / self.max_steps, 1.0),
             target_gate_fraction=(course_index % ta.num_gates) / ta.num_gates,
         )
+        return out
+
+    def privileged_observation(self) -> np.ndarray:
+        """(N, 39 + D) what a critic may see that a pilot may not: the gate-frame 39-D
+        observation of the true state (no sensor noise) and the episode's randomization
+        draws (D values, fields in sorted order; none without randomization)."""
+        out = self.state_observation("gate_frame")
         draws = [self._draws[k] for k in sorted(self._draws)]
         return np.concatenate([out, *draws], axis=1).astype(np.float32) if draws else out
 
@@ -769,6 +811,7 @@ class DroneRacingEnv(VectorEnv):
         self._shown = np.zeros(shape)
         self._shown_age = np.zeros(n)
         self._captured = np.zeros((n, ring, DEPLOYABLE_GATES, 4, 3))
+        self._frame_source = None  # set after the tracks, for source = "frames"
 
     def _frame_step(self, steps: np.ndarray) -> np.ndarray:
         """Whether a camera frame is captured at each env's control step ``steps``."""
@@ -789,6 +832,13 @@ class DroneRacingEnv(VectorEnv):
         rel = corners - s.position[:, None, None, :]
         body = np.einsum("nji,ngcj->ngci", rotmat, rel)
         features = corner_features(body, cam, self._camera_rng)  # (n, G, 4, 3)
+        if self._frame_source is not None:  # the frames captured now, from pixels
+            capture = np.flatnonzero(self._frame_step(steps))
+            if capture.size:
+                ids_now = rows[capture]
+                features[capture] = self._frame_source(
+                    ids_now, [self.env_tracks[i] for i in ids_now], s.position[capture],
+                    s.quaternion[capture], course_index[capture])
         lat_steps = self._camera_latency_steps
         ring = lat_steps + 1
         self._captured[rows, steps % ring] = features

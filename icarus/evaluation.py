@@ -102,23 +102,26 @@ def _run_round(
     out: list[EpisodeResult | None] = [None] * n
     course_length = env.track_batch.course_length.copy()  # each env's first (only) episode
     hover = env.track_batch.hover
-    if record_paths:
+    if record_paths:  # positions from the env's state: every observation layout has a path
+        start = env.positions
         for i in range(n):
-            paths[i].append(obs[i, 0:3].astype(float).tolist())
+            paths[i].append(start[i].astype(float).tolist())
+    speed_sum = np.zeros(n)
     while active.any():
         actions = policy(obs)
         obs, reward, terminated, truncated, info = env.step(actions)
         reward_sum += np.where(active, reward, 0.0)
         done = (terminated | truncated) & active
         passed = info["passed_gate"] & active
-        last_obs = np.where(done[:, None], info.get("final_obs", obs), obs)
-        speed = np.linalg.norm(last_obs[:, 3:6], axis=1)
+        # the speed at a passage: the env's own sum of speeds at gates, which grows by it
+        speed = info["speed_at_gates_sum"] - speed_sum
+        speed_sum = info["speed_at_gates_sum"]
         for i in np.flatnonzero(passed):
             speeds[i].append(float(speed[i]))
             times[i].append(float(info["episode_time"][i]))
         if record_paths:
             for i in np.flatnonzero(active):
-                paths[i].append(last_obs[i, 0:3].astype(float).tolist())
+                paths[i].append(info["position"][i].astype(float).tolist())
         for i in np.flatnonzero(done):
             lap = float(info["lap_time"][i])
             out[i] = EpisodeResult(

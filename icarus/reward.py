@@ -22,6 +22,11 @@ Components (sign included in the component, weights are >= 0):
 - ``body_rate``: ``-w * |omega| * dt``.
 - ``completion``: ``w`` when the course is complete.
 - ``alive``: ``w * dt`` while flying (used by the hover task).
+- ``perception``: ``w * exp(-(delta / perception_angle)^4) * dt``, where ``delta`` is the
+  angle between the camera's optical axis (``[env.camera] tilt_deg`` up from body forward)
+  and the direction to the target gate's centre: paid for keeping the target in view, as
+  a pilot that flies by its camera must (Song et al. 2021's perception-aware reward). Off
+  by default (weight 0).
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ COMPONENTS = (
     "body_rate",
     "completion",
     "alive",
+    "perception",
 )
 
 
@@ -62,6 +68,12 @@ class RewardConfig(BaseModel):
     body_rate: float = Field(0.01, ge=0, allow_inf_nan=False, description="Per rad/s x s.")
     completion: float = Field(20.0, ge=0, allow_inf_nan=False, description="On completion.")
     alive: float = Field(0.0, ge=0, allow_inf_nan=False, description="Per second flying.")
+    perception: float = Field(
+        0.0, ge=0, allow_inf_nan=False,
+        description="Per second with the target gate near the camera's axis (0: off).")
+    perception_angle_deg: float = Field(
+        30.0, gt=0, le=180, allow_inf_nan=False,
+        description="The perception reward's angular scale, deg (e^-1 of it at this angle).")
     progress_mode: Literal["distance"] = Field(
         "distance",
         description="'distance': phi = -|p - gate|, the progress potential (the only mode).",
@@ -145,8 +157,11 @@ class RewardShaper:
         angular_velocity: np.ndarray,
         dt: float,
         done: np.ndarray,
+        view_angle: np.ndarray | None = None,
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Return ``(total, components)``; all arrays are (N,) float64."""
+        """Return ``(total, components)``; all arrays are (N,) float64. ``view_angle``
+        (rad, (N,)): the target gate's angle off the camera axis (needed when the
+        perception weight is above 0)."""
         w = self.config
         flying = ~crashed
         speed_at_pass = np.zeros(self.num_envs)  # sparse: norms only where a gate was passed
@@ -164,6 +179,9 @@ class RewardShaper:
             "body_rate": -w.body_rate * np.linalg.norm(angular_velocity, axis=1) * dt,
             "completion": w.completion * completed,
             "alive": w.alive * dt * flying,
+            "perception": (np.zeros(self.num_envs) if w.perception == 0 or view_angle is None
+                           else w.perception * dt * flying * np.exp(
+                               -(view_angle / np.radians(w.perception_angle_deg)) ** 4)),
         }
         total = np.sum(list(components.values()), axis=0)
         if w.normalize:

@@ -224,10 +224,10 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
 
 def eval_defaults(env: dict[str, Any]) -> dict[str, Any]:
     """The env settings a pilot file's own evaluation uses, from its run's ``[env]`` table:
-    the training episode time and, for a drone preset other than the default racer, that
-    drone (a drone file stays with the file's ``drone_params``). Episodes start from the
-    track's start pose whatever the training did (random start gates train every
-    segment; a lap is timed from the start)."""
+    the training episode time, the camera of a deployable observation and, for a drone
+    preset other than the default racer, that drone (a drone file stays with the file's
+    ``drone_params``). Episodes start from the track's start pose whatever the training
+    did (random start gates train every segment; a lap is timed from the start)."""
     from icarus.drone import PRESETS
 
     out: dict[str, Any] = {}
@@ -236,6 +236,9 @@ def eval_defaults(env: dict[str, Any]) -> dict[str, Any]:
     drone = env.get("drone")
     if isinstance(drone, str) and drone in PRESETS and drone != "racer":
         out["drone"] = drone
+    if env.get("observation") == "deployable" and env.get("camera"):
+        # the camera defines what a deployable pilot sees (its noise and dropouts included)
+        out["camera"] = dict(env["camera"])
     return out
 
 

@@ -43,6 +43,40 @@ class ObsNormalizer:
                    float(vn.clip_obs), float(vn.epsilon))
 
 
+class ObservationHistory:
+    """``length`` observations of each env, ``stride`` control steps apart, newest first,
+    flattened: what a pilot with ``history`` > 1 reads (this step's, the one ``stride``
+    steps before, ...). Rows start as zeros (an episode's first steps see zeros for the
+    observations before it); ``reset(ids)`` clears rows for a new episode."""
+
+    def __init__(self, length: int, stride: int = 1):
+        if length < 1 or stride < 1:
+            raise IcarusUserError(f"history {length}, stride {stride}: give 1 or more of each")
+        self.length, self.stride = length, stride
+        self._picked = np.arange(length) * stride
+        self.buffer: np.ndarray | None = None
+
+    def reset(self, env_ids: np.ndarray | None = None) -> None:
+        if self.buffer is None:
+            return
+        if env_ids is None:
+            self.buffer[:] = 0.0
+        else:
+            self.buffer[env_ids] = 0.0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.length == 1:
+            return obs
+        if self.buffer is None or self.buffer.shape[0] != obs.shape[0] or \
+                self.buffer.shape[2] != obs.shape[1]:
+            self.buffer = np.zeros((obs.shape[0], self._picked[-1] + 1, obs.shape[1]),
+                                   dtype=np.float32)
+        self.buffer[:, 1:] = self.buffer[:, :-1]
+        self.buffer[:, 0] = obs
+        return self.buffer[:, self._picked].reshape(obs.shape[0], -1)
+
+
 class SB3Pilot:
     """A saved PPO model (``.zip``) and its observation statistics, deterministic."""
 
@@ -96,8 +130,30 @@ class NumpyPilot:
                 "no observation statistics (obs_mean, obs_var); re-export it from its run with "
                 "`icarus export RUN --format weights`"
             )
+        self.gru = None
+        recurrent = self.meta.get("recurrent")
+        if recurrent:  # a GRU cell after layer `after_layer` (a distilled recurrent student)
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    self.gru = tuple(data[k] for k in ("gru_w_ih", "gru_w_hh", "gru_b_ih",
+                                                       "gru_b_hh"))
+            except (KeyError, ValueError) as exc:
+                raise IcarusUserError(f"{path}: a recurrent pilot without its GRU arrays "
+                                      f"({exc})") from None
+            self.gru_after = int(recurrent.get("after_layer", 0))
+            self.hidden_size = int(recurrent["hidden"])
+        self.hidden: np.ndarray | None = None
+        widths = [w.shape[0] for w in self.weights]
+        if self.gru is not None:
+            widths[self.gru_after] = self.hidden_size
         shapes_ok = all(w.ndim == 2 for w in self.weights) and all(
-            b.shape == (w.shape[0],) for w, b in zip(self.weights, self.biases, strict=True))
+            b.shape == (w.shape[0],) for w, b in zip(self.weights, self.biases, strict=True)
+        ) and all(self.weights[i + 1].shape[1] == widths[i] for i in range(len(widths) - 1))
+        if self.gru is not None:
+            w_ih, w_hh, b_ih, b_hh = self.gru
+            h3 = 3 * self.hidden_size
+            shapes_ok = shapes_ok and w_ih.shape == (h3, self.weights[self.gru_after].shape[0]) \
+                and w_hh.shape == (h3, self.hidden_size) and b_ih.shape == b_hh.shape == (h3,)
         if not shapes_ok:
             raise IcarusUserError(f"{path}: the layer shapes of this pilot do not chain")
         self.normalize = ObsNormalizer(mean, var, self.meta.get("clip_obs", 10.0),
@@ -106,19 +162,50 @@ class NumpyPilot:
             np.tanh if self.meta["activation"] == "tanh" else (lambda x: np.maximum(x, 0.0))
         )
         self.name = str(path)
+        # a pilot that reads its last `history` observations (a distilled student's stack)
+        history = self.meta.get("history", 1)
+        if not isinstance(history, int) or history < 1 or \
+                self.weights[0].shape[1] % history:
+            raise IcarusUserError(f"{path}: history {history!r} does not divide the network's "
+                                  f"{self.weights[0].shape[1]} inputs")
+        self.history = ObservationHistory(history, int(self.meta.get("history_stride", 1)))
 
     def reset(self, env_ids: np.ndarray | None = None) -> None:
-        """Stateless (an MLP)."""
+        """Start new episodes in rows ``env_ids`` (all if None): forget their history and a
+        recurrent pilot's memory (an MLP without history is stateless)."""
+        self.history.reset(env_ids)
+        if self.hidden is not None:
+            if env_ids is None:
+                self.hidden[:] = 0.0
+            else:
+                self.hidden[env_ids] = 0.0
+
+    def _gru(self, x: np.ndarray) -> np.ndarray:
+        """One step of the GRU cell (torch.nn.GRUCell's equations) on inputs ``x``."""
+        w_ih, w_hh, b_ih, b_hh = self.gru
+        if self.hidden is None or self.hidden.shape[0] != x.shape[0]:
+            self.hidden = np.zeros((x.shape[0], self.hidden_size), dtype=np.float32)
+        h = self.hidden
+        gi, gh = x @ w_ih.T + b_ih, h @ w_hh.T + b_hh
+        n_ = self.hidden_size
+        r = 1.0 / (1.0 + np.exp(-(gi[:, :n_] + gh[:, :n_])))
+        z = 1.0 / (1.0 + np.exp(-(gi[:, n_:2 * n_] + gh[:, n_:2 * n_])))
+        n = np.tanh(gi[:, 2 * n_:] + r * gh[:, 2 * n_:])
+        self.hidden = ((1.0 - z) * n + z * h).astype(np.float32)
+        return self.hidden
 
     def sizes(self) -> tuple[int, int]:
-        """(observation size, action size) the network takes and gives."""
-        return self.weights[0].shape[1], self.weights[-1].shape[0]
+        """(observation size, action size) the network takes and gives (the size of one
+        observation for a pilot with history)."""
+        return self.weights[0].shape[1] // self.history.length, self.weights[-1].shape[0]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = self.normalize(obs)
+        x = self.normalize(self.history(obs))
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = x @ w.T + b
             if i < last:
                 x = self.activation(x)
+            if self.gru is not None and i == self.gru_after:
+                x = self._gru(x)
         return np.clip(x, -1.0, 1.0).astype(np.float32)

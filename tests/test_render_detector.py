@@ -128,8 +128,10 @@ def test_a_gate_behind_or_out_of_view_gives_no_detection():
         assert not find_gates(image, CAM)
         assert not GateDetector(CAM)(image).any()
     # turned round, the same gate is found: the camera looked away, nothing was broken
+    # (its frame, 0.6 m wide, is cut by the image border: the detector knows the frames)
     turned = euler_to_quat(np.array([[0.0, 0.0, np.pi]]))[0]
-    assert GateDetector(CAM)(renderer(pos, turned))[0, :, 2].all()
+    known = DetectorConfig(frame_ratio=(1.5 + 2 * 0.6) / 1.5)
+    assert GateDetector(CAM, known)(renderer(pos, turned))[0, :, 2].all()
     renderer.close()
 
 
@@ -197,3 +199,38 @@ def test_the_sim_server_camera_streams_the_rendered_course():
     assert features[..., 2].all() and _pixel_error(features, truth).max() < 2.5
     blank = decode_jpeg(World(ServerConfig(camera="blank")).render())
     assert blank.shape == (360, 640, 3) and blank.max() < 40
+
+
+def test_an_env_with_frames_as_its_camera_reads_the_corners_the_model_projects():
+    """[env.camera] source = "frames": each frame the env captures is rendered, JPEG-coded
+    and detected (icarus.vision); flown straight at a gate the corners are those of the
+    camera model to a few pixels, at the camera's rate, and a cut near gate reads invisible
+    rather than another gate's corners."""
+    from icarus.tracks import Track
+
+    track = Track(gates=[Gate(position=(10.0, 0.0, 1.6)), Gate(position=(18.0, 0.0, 1.6))],
+                  start_position=(0.0, 0.0, 1.5), arena_min=(-5, -5, 0), arena_max=(30, 5, 6))
+    kw = dict(num_envs=2, seed=0, observation="deployable", start_position_noise=0.0,
+              start_yaw_noise=0.0)
+    frames = icarus.make_env("mujoco", track, camera={"source": "frames"}, **kw)
+    model = icarus.make_env("mujoco", track, **kw)
+    a, b = frames.reset(seed=0)[0], model.reset(seed=0)[0]
+    hover = np.zeros((2, 4), dtype=np.float32)
+    hover[:, 0] = 2 * 9.81 / frames.drone.max_collective_accel - 1
+    g0 = DEPLOYABLE_LAYOUT["gate0_corners"]
+    for _ in range(6):
+        corners_a, corners_b = a[:, g0].reshape(2, 4, 3), b[:, g0].reshape(2, 4, 3)
+        assert (corners_a[..., 2] == corners_b[..., 2]).all() and corners_b[..., 2].all()
+        assert _pixel_error(corners_a, corners_b).max() < 2.5
+        a, b = frames.step(hover)[0], model.step(hover)[0]
+    assert frames._frame_source.frames == 2 * 4  # 30 fps of 50 Hz: steps 0, 2, 4, 5
+    frames.close()
+
+    near = icarus.make_env("mujoco", "circle-8", camera={"source": "frames"}, **kw)
+    obs = near.reset(seed=0)[0]
+    cut = icarus.make_env("mujoco", "circle-8", **kw).reset(seed=0)[0]
+    # the first gate is 2.5 m ahead and cut by the image's bottom edge: its top corners
+    # are in view, the bottom ones are not; the detector reports it, not a far gate
+    assert cut[0, g0].reshape(4, 3)[:, 2].tolist() == [1, 1, 0, 0]
+    assert not obs[0, g0].reshape(4, 3)[:, 2].any()
+    near.close()

@@ -21,6 +21,31 @@ CHECKPOINT_PREFIX = "step_"
 PARTIAL_PREFIXES = (".tmp-", ".old-")  # folders of a write in progress (or killed)
 
 
+def pilot_meta(config: RunConfig, track: str, trained_on: str, steps: int) -> dict[str, Any]:
+    """What a run's pilot file records: its interface, what it was trained on, and the
+    settings its own evaluation uses (``policies.export.eval_defaults``)."""
+    from ..policies.export import eval_defaults, interface_meta
+
+    c = config
+    return {
+        **interface_meta(c.env.drone, c.env.control_hz, c.env.observation),
+        "trained_on": trained_on,
+        "track": track,
+        "backend": c.train.backend,
+        "steps": steps,
+        "seed": c.train.seed,
+        "drone": c.env.drone_name,
+        "drone_params": resolve_drone(c.env.drone).to_dict(),
+        "control_hz": c.env.control_hz,
+        "observation": c.env.observation,
+        "env_defaults": eval_defaults(c.env.model_dump(include={"episode_time", "observation",
+                                                                "camera"})
+                                      | {"drone": c.env.drone}),
+        **({"track_seeds": list(c.tracks.seeds), "generator": c.tracks.generator.model_dump()}
+           if c.train.track == GENERATED else {}),
+    }
+
+
 # --- the run -----------------------------------------------------------------------------
 
 
@@ -102,26 +127,13 @@ class Run:
         return folder
 
     def pilot_meta(self) -> dict[str, Any]:
-        from ..policies.export import eval_defaults, interface_meta
+        return pilot_meta(self.config, self.track_spec(), self.venv.env_method("track_name")[0],
+                          int(self.model.num_timesteps))
 
-        c = self.config
-        return {
-            **interface_meta(c.env.drone, c.env.control_hz, c.env.observation),
-            "trained_on": self.venv.env_method("track_name")[0],
-            "track": self.track_spec(),
-            "backend": c.train.backend,
-            "steps": int(self.model.num_timesteps),
-            "seed": c.train.seed,
-            "drone": c.env.drone_name,
-            "drone_params": resolve_drone(c.env.drone).to_dict(),
-            "control_hz": c.env.control_hz,
-            "observation": c.env.observation,
-            "env_defaults": eval_defaults(c.env.model_dump(include={"episode_time"})
-                                          | {"drone": c.env.drone}),
-            **({"track_seeds": list(c.tracks.seeds), "generator": c.tracks.generator.model_dump()}
-               if c.train.track == GENERATED else {}),
-        }
-
+    @property
+    def steps(self) -> int:
+        """Env steps trained so far."""
+        return int(self.model.num_timesteps)
 
     def remove_partial_writes(self) -> list[Path]:
         """Delete the ``.tmp-*`` / ``.old-*`` folders a killed write left behind."""

@@ -197,7 +197,7 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     report = summarize(results, {
         "policy": str(pilot_path), "backend": c.train.backend, "track": track, "seed": seed,
         "drone": c.env.drone_name, "episode_time": c.env.episode_time,
-        "train_steps": int(run.model.num_timesteps), "train_wall_time_s": round(run.wall_time, 1),
+        "train_steps": run.steps, "train_wall_time_s": round(run.wall_time, 1),
         "curriculum": run.curriculum.state_dict() if run.curriculum else None,
     })
     write_report(report, run.out / "eval.json")
