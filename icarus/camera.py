@@ -45,9 +45,10 @@ class CameraConfig(BaseModel):
     frame_depth: float = Field(0.05, gt=0, le=2, description="source = 'frames': the gate "
                                "frames' thickness, m (the competition's: 0.26).")
     jpeg_quality: int = Field(80, ge=1, le=100, description="source = 'frames': JPEG quality.")
-    target: Literal["tracker", "size"] = Field(
-        "tracker", description="source = 'frames': the target gate is tracked from the last "
-        "frame with the active gate index ('tracker') or is the largest in view ('size').")
+    target: Literal["size", "tracker"] = Field(
+        "size", description="source = 'frames': the target gate is the largest in view "
+        "('size': 68 % of corners detected over benchmarks/detector.py's 1,000 frames) or is "
+        "tracked from the last frame with the active gate index ('tracker': 50 %).")
 
 
 def body_to_optical(tilt_deg: float) -> np.ndarray:

@@ -190,6 +190,56 @@ def _opening(contour: np.ndarray, camera: CameraConfig, config: DetectorConfig
     return DetectedGate(corners, area, 0.0, distance, reprojection)
 
 
+def _cut_corners(component: np.ndarray, camera: CameraConfig, config: DetectorConfig
+                 ) -> np.ndarray | None:
+    """(4, 2) corners of a gate whose frame the image border cuts, or None: the image border
+    closes the frame's opening, the opening's 4-gon is fitted as for a whole gate, and its
+    corners on the border (where the frame leaves the image) are put outside the image, so
+    they read invisible; the others are the gate's own inner corners."""
+    import cv2
+
+    h, w = component.shape
+    closed = component.copy()
+    closed[0, :] = closed[-1, :] = 1
+    closed[:, 0] = closed[:, -1] = 1
+    contours, hierarchy = cv2.findContours(closed, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None:
+        return None
+    best: tuple[float, np.ndarray] | None = None
+    for contour, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True):
+        if parent < 0:
+            continue
+        points = contour.reshape(-1, 2)
+        on_border = (points[:, 0] <= 1) | (points[:, 1] <= 1) | (points[:, 0] >= w - 2) | (
+            points[:, 1] >= h - 2)
+        # the frame's opening lies on the border along one cut side; the dark outside of
+        # the frame along most of its boundary
+        if not on_border.any() or on_border.mean() > 0.4:
+            continue
+        area = float(cv2.contourArea(contour))
+        if area < config.min_area:
+            continue
+        hull = cv2.convexHull(contour)
+        quad = cv2.approxPolyN(hull, 4, ensure_convex=True).reshape(-1, 2).astype(np.float64)
+        if quad.shape != (4, 2):
+            continue
+        quad_area = float(cv2.contourArea(quad.astype(np.float32)))
+        if quad_area <= 0 or area / quad_area < config.min_fill:
+            continue
+        corners = _refine_sides(contour, _order_front_view(quad))
+        if corners is None:
+            continue
+        corners = _order_front_view(corners + 0.5)
+        border = (corners[:, 0] <= 2.5) | (corners[:, 1] <= 2.5) | (
+            corners[:, 0] >= w - 2.5) | (corners[:, 1] >= h - 2.5)
+        if border.all():
+            continue
+        corners[border] = -1.0  # beyond the image: invisible
+        if best is None or area > best[0]:
+            best = (area, corners)
+    return None if best is None else best[1]
+
+
 def find_gates(image: np.ndarray, camera: CameraConfig | None = None,
                config: DetectorConfig | None = None) -> list[DetectedGate]:
     """Every gate in ``image`` ((H, W, 3) RGB uint8), largest frame first: each opening
@@ -236,7 +286,10 @@ def find_gates(image: np.ndarray, camera: CameraConfig | None = None,
             unexplained = orange - sum(g.area for g in openings) * (r2 - 1)
             size = unexplained * r2 / (r2 - 1)
             if size >= config.min_cut_area and (not openings or unexplained > 0.5 * orange):
-                found.append(DetectedGate(None, 0.0, size, None, None))
+                component = np.zeros_like(mask)
+                cv2.drawContours(component, contours, k, 1, thickness=cv2.FILLED)
+                found.append(DetectedGate(_cut_corners(component & mask, camera, config), 0.0,
+                                          size, None, None))
     found.sort(key=lambda g: (-g.ring_area, -g.area))
     return found
 
@@ -287,15 +340,18 @@ def select_gates(gates: list[DetectedGate], camera: CameraConfig | None = None,
             if not seen.any():
                 unmatched.append(slot)
                 continue
-            want = _pixels(prior[slot], camera)[seen]
-            radius = max(config.prior_radius, 0.5 * float(np.ptp(want, axis=0).max()))
+            want = _pixels(prior[slot], camera)
+            radius = max(config.prior_radius, 0.5 * float(np.ptp(want[seen], axis=0).max()))
             best = None
             for i in free:
                 if gates[i].corners is None:
                     continue
                 for order in _SYMMETRIES:
-                    cost = float(np.linalg.norm(gates[i].corners[order][seen] - want,
-                                                axis=1).mean())
+                    corners = gates[i].corners[order]
+                    both = seen & (corners[:, 0] >= 0)  # a cut frame's corners off the image
+                    if not both.any():
+                        continue
+                    cost = float(np.linalg.norm(corners[both] - want[both], axis=1).mean())
                     if cost < radius and (best is None or cost < best[0]):
                         best = (cost, i, order)
             if best is None:
@@ -309,7 +365,7 @@ def select_gates(gates: list[DetectedGate], camera: CameraConfig | None = None,
         if not free:
             break
         i = free.pop(0)
-        if gates[i].corners is not None:  # a cut frame: its corners stay invisible
+        if gates[i].corners is not None:  # a cut frame without corners stays invisible
             out[slot] = _features(gates[i].corners, camera)
     return out
 

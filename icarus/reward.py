@@ -22,11 +22,13 @@ Components (sign included in the component, weights are >= 0):
 - ``body_rate``: ``-w * |omega| * dt``.
 - ``completion``: ``w`` when the course is complete.
 - ``alive``: ``w * dt`` while flying (used by the hover task).
-- ``perception``: ``w * exp(-(delta / perception_angle)^4) * dt``, where ``delta`` is the
-  angle between the camera's optical axis (``[env.camera] tilt_deg`` up from body forward)
-  and the direction to the target gate's centre: paid for keeping the target in view, as
-  a pilot that flies by its camera must (Song et al. 2021's perception-aware reward). Off
-  by default (weight 0).
+- ``perception``: ``-w * (1 - exp(-(delta / perception_angle)^4)) * dt``, where ``delta``
+  is the angle between the camera's optical axis (``[env.camera] tilt_deg`` up from body
+  forward) and the direction to the target gate's centre: a cost of losing the target from
+  view, as a pilot that flies by its camera must not (after Song et al. 2021's
+  perception-aware reward). A cost, not a bonus: a bonus per second in view pays for
+  loitering before a gate (measured: a teacher with a bonus of 12 per second kept the gate
+  in view and passed 1.5 gates per episode). Off by default (weight 0).
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class RewardConfig(BaseModel):
     alive: float = Field(0.0, ge=0, allow_inf_nan=False, description="Per second flying.")
     perception: float = Field(
         0.0, ge=0, allow_inf_nan=False,
-        description="Per second with the target gate near the camera's axis (0: off).")
+        description="Per second with the target gate off the camera's axis (0: off).")
     perception_angle_deg: float = Field(
         30.0, gt=0, le=180, allow_inf_nan=False,
         description="The perception reward's angular scale, deg (e^-1 of it at this angle).")
@@ -180,8 +182,8 @@ class RewardShaper:
             "completion": w.completion * completed,
             "alive": w.alive * dt * flying,
             "perception": (np.zeros(self.num_envs) if w.perception == 0 or view_angle is None
-                           else w.perception * dt * flying * np.exp(
-                               -(view_angle / np.radians(w.perception_angle_deg)) ** 4)),
+                           else -w.perception * dt * flying * (1.0 - np.exp(
+                               -(view_angle / np.radians(w.perception_angle_deg)) ** 4))),
         }
         total = np.sum(list(components.values()), axis=0)
         if w.normalize:

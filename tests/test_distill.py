@@ -185,3 +185,25 @@ def test_a_recurrent_students_pilot_file_flies_as_the_network_does(tmp_path):
     again = pilot(obs[0])
     np.testing.assert_allclose(again[0], first_action[0], atol=1e-6)
     assert np.abs(again[1] - first_action[1]).max() > 1e-4  # env 1 remembers its flight
+
+
+def test_a_deployable_student_records_its_camera_and_eval_flies_it_with_it(tmp_path):
+    """A student of the deployable observation (the race39 teacher reads the true state):
+    its pilot file records the observation and the camera (noise, dropouts) it trained
+    with, and a pilot file's env table, which `icarus eval --policy` flies with, has both."""
+    from icarus.policies.loader import run_env_table
+
+    config = _recipe(tmp_path, env={"observation": "deployable",
+                                    "camera": {"pixel_noise": 0.5, "dropout": 0.05}},
+                     distill={"recurrent": 16})
+    out = tmp_path / "run"
+    assert _train("--config", config, "--steps", 2048, "--out", out).exit_code == 0
+    pilot = NumpyPilot(out / "pilot.npz")
+    assert pilot.sizes() == (62, 4) and pilot.meta["observation"] == "deployable"
+    camera = pilot.meta["env_defaults"]["camera"]
+    assert camera["pixel_noise"] == 0.5 and camera["dropout"] == 0.05
+    env_table, source = run_env_table(str(out / "pilot.npz"))
+    assert env_table["observation"] == "deployable" and env_table["camera"] == camera
+    result = CliRunner().invoke(app, ["eval", "--policy", str(out / "pilot.npz"), "--track",
+                                      "straight-3", "--episodes", "2", "--quiet"])
+    assert result.exit_code == 0, result.output

@@ -205,7 +205,7 @@ def test_an_env_with_frames_as_its_camera_reads_the_corners_the_model_projects()
     """[env.camera] source = "frames": each frame the env captures is rendered, JPEG-coded
     and detected (icarus.vision); flown straight at a gate the corners are those of the
     camera model to a few pixels, at the camera's rate, and a cut near gate reads invisible
-    rather than another gate's corners."""
+    with the corners in view rather than another gate's."""
     from icarus.tracks import Track
 
     track = Track(gates=[Gate(position=(10.0, 0.0, 1.6)), Gate(position=(18.0, 0.0, 1.6))],
@@ -229,8 +229,11 @@ def test_an_env_with_frames_as_its_camera_reads_the_corners_the_model_projects()
     near = icarus.make_env("mujoco", "circle-8", camera={"source": "frames"}, **kw)
     obs = near.reset(seed=0)[0]
     cut = icarus.make_env("mujoco", "circle-8", **kw).reset(seed=0)[0]
-    # the first gate is 2.5 m ahead and cut by the image's bottom edge: its top corners
-    # are in view, the bottom ones are not; the detector reports it, not a far gate
-    assert cut[0, g0].reshape(4, 3)[:, 2].tolist() == [1, 1, 0, 0]
-    assert not obs[0, g0].reshape(4, 3)[:, 2].any()
+    # the first gate is 2.5 m ahead and cut by the image's bottom edge (a far gate's frame
+    # merges with its left side in the image): its top corners are in view, the bottom ones
+    # are not; the detector reports the near gate's two corners, not the far gate's four
+    truth = cut[0, g0].reshape(4, 3)
+    seen = obs[0, g0].reshape(4, 3)
+    assert truth[:, 2].tolist() == [1, 1, 0, 0] and seen[:, 2].tolist() == [1, 1, 0, 0]
+    assert _pixel_error(seen[:2], truth[:2]).max() < 4.0
     near.close()

@@ -138,8 +138,9 @@ def test_running_std_matches_numpy():
 
 
 def test_the_perception_reward_pays_for_the_target_gate_near_the_camera_axis():
-    """w * exp(-(angle / scale)^4) per second: a drone facing the gate earns most of it
-    (the gate is 20 degrees below the tilted axis), one turned away nothing; off by default."""
+    """-w (1 - exp(-(angle / scale)^4)) per second: a drone facing the gate pays little (the
+    gate is 20 degrees below the tilted axis), one turned away the whole weight; off by
+    default."""
     def track(yaw):
         return Track(gates=[Gate(position=(10.0, 0.0, 1.5))], start_position=(0.0, 0.0, 1.5),
                      start_yaw=yaw, arena_min=(-20, -20, 0), arena_max=(20, 20, 6))
@@ -153,9 +154,9 @@ def test_the_perception_reward_pays_for_the_target_gate_near_the_camera_axis():
     hover[:, 0] = 2 * 9.81 / env.drone.max_collective_accel - 1
     info = env.step(hover)[4]
     got = info["reward_components"]["perception"]
-    want = 2.0 * env.control_dt * np.exp(-(20.0 / 30.0) ** 4)
-    assert got[0] == pytest.approx(want, rel=0.02)
-    assert got[1] == pytest.approx(0.0, abs=1e-9)
+    want = -2.0 * env.control_dt * (1 - np.exp(-(20.0 / 30.0) ** 4))
+    assert got[0] == pytest.approx(want, rel=0.03)
+    assert got[1] == pytest.approx(-2.0 * env.control_dt, rel=1e-6)
     plain = icarus.make_env("mujoco", track(0.0), **kw)
     plain.reset(seed=0)
     assert not plain.step(hover)[4]["reward_components"]["perception"].any()
