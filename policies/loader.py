@@ -30,6 +30,9 @@ SHIPPED_PILOTS: dict[str, str] = {
     "circle-8-aigp": "circle-8-aigp.npz",
     "grandprix-17-racer": "grandprix-17-racer.npz",
     "grandprix-17-aigp": "grandprix-17-aigp.npz",
+    # pilots without pose (configs/deployable/, docs/results.md "Pilots without pose")
+    "straight-3-deployable": "straight-3-deployable.npz",
+    "circle-8-deployable": "circle-8-deployable.npz",
 }
 PRETRAINED = PILOTS_DIR / SHIPPED_PILOTS["pretrained"]
 

@@ -13,7 +13,8 @@ from icarus.policies.loader import SHIPPED_PILOTS, pilot_file_meta
 
 COURSE_PILOTS = [name for name in SHIPPED_PILOTS
                  if pilot_file_meta(name).get("track") in ("split-s", "circle-8",
-                                                           "grandprix-17")]
+                                                           "grandprix-17")
+                 and pilot_file_meta(name).get("observation") != "deployable"]
 
 
 def test_a_course_pilot_ships_for_each_benchmark_course():
