@@ -105,7 +105,7 @@ def main() -> None:
                   + ("-" if who == "teacher" else
                      (" / ".join(f"{r:.2f}x" for r in ratios) if ratios else "-")) + " |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"provenance": origin, "rows": rows}, indent=2) + "\n")
+    args.out.write_text(json.dumps({**origin, "rows": rows}, indent=2) + "\n")
     print(f"\nwritten to {args.out}")
 
 
