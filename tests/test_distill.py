@@ -207,3 +207,22 @@ def test_a_deployable_student_records_its_camera_and_eval_flies_it_with_it(tmp_p
     result = CliRunner().invoke(app, ["eval", "--policy", str(out / "pilot.npz"), "--track",
                                       "straight-3", "--episodes", "2", "--quiet"])
     assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize("name", ["straight-3-dagger", "circle-8-dagger", "split-s-dagger",
+                                  "generated-dagger", "circle-8-ac", "circle-8-teacher",
+                                  "split-s-teacher"])
+def test_the_deployable_recipes_validate(name, monkeypatch):
+    """configs/deployable/: the recipes of docs/results.md, "Pilots without pose"."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)
+    config = load_run_config(root / "configs" / "deployable" / f"{name}.toml")
+    if name.endswith("-dagger"):
+        assert config.train.method == "dagger" and config.env.observation == "deployable"
+        assert config.distill.history == 16 and config.distill.history_stride == 2
+    elif name.endswith("-teacher"):
+        assert config.env.reward.perception > 0 and config.env.observation == "race39"
+    else:
+        assert config.train.critic == "privileged"
