@@ -690,7 +690,7 @@ class DroneRacingEnv(VectorEnv):
     def _observe(self, ids: np.ndarray | None = None,
                  rpy: np.ndarray | None = None) -> np.ndarray:
         """Fill the observation buffer from the current state (only rows ``ids`` if given)."""
-        ta, cfg = self.track_batch, self.config
+        cfg = self.config
         s = self._state if ids is None else self._state.subset(ids)
         rows = self._rows if ids is None else ids
         rotmat = quat_to_rotmat(s.quaternion)
@@ -706,32 +706,13 @@ class DroneRacingEnv(VectorEnv):
             specific_force = specific_force + bias[:, :3]
             gyro = gyro + bias[:, 3:]
         course_index, steps = self._course_index[rows], self._steps[rows]
-        ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
-                                LOOKAHEAD_GATES)
         if cfg.observation == "deployable":
             return self._observe_deployable(ids, rows, s, rotmat, specific_force, gyro,
                                             course_index, steps)
-        position, velocity = s.position, s.velocity
-        rpy = quat_to_euler(s.quaternion) if rpy is None else rpy
-        if cfg.observation == "gate_frame":
-            position, velocity, rpy = gate_frame_view(
-                position, velocity, rpy, *self._frames(rows, course_index))
         out = self._obs if ids is None else np.empty((ids.size, self.obs_dim), dtype=np.float32)
-        build_observation(
-            out,
-            position=position,
-            velocity=velocity,
-            rotmat=rotmat,
-            rpy=rpy,
-            angular_velocity=s.angular_velocity,
-            specific_force_body=specific_force,
-            gyro_body=gyro,
-            lookahead_offsets=ta.centers[rows[:, None], ahead] - s.position[:, None, :],
-            velocity_world=s.velocity,
-            course_progress=np.minimum(course_index / ta.course_length[rows], 1.0),
-            time_fraction=np.minimum(steps / self.max_steps, 1.0),
-            target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
-        )
+        self._fill_state_observation(out, cfg.observation, s, rows, rotmat,
+                                     quat_to_euler(s.quaternion) if rpy is None else rpy,
+                                     specific_force, gyro, course_index, steps)
         if ids is not None:
             self._obs[ids] = out
         return self._obs
@@ -755,27 +736,33 @@ class DroneRacingEnv(VectorEnv):
             raise IcarusUserError(
                 f"state observation {kind!r}: use 'race39' or 'gate_frame' (a 39-D "
                 "observation of the true state)")
-        ta, s = self.track_batch, self._state
-        rows = self._rows
-        rotmat = quat_to_rotmat(s.quaternion)
-        course_index, steps = self._course_index, self._steps
-        ahead = lookahead_gates(course_index, ta.course_length, ta.num_gates, LOOKAHEAD_GATES)
-        position, velocity, rpy = s.position, s.velocity, quat_to_euler(s.quaternion)
+        s = self._state
+        out = np.empty((self.num_envs, 39), dtype=np.float32)
+        return self._fill_state_observation(
+            out, kind, s, self._rows, quat_to_rotmat(s.quaternion), quat_to_euler(s.quaternion),
+            self._specific_force, s.angular_velocity, self._course_index, self._steps)
+
+    def _fill_state_observation(self, out, kind, s, rows, rotmat, rpy, specific_force, gyro,
+                                course_index, steps) -> np.ndarray:
+        """Fill ``out`` with the 39-D ``race39`` / ``gate_frame`` observation of the envs
+        ``rows`` (state ``s`` of those rows, IMU readings as given) and return it."""
+        ta = self.track_batch
+        ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
+                                LOOKAHEAD_GATES)
+        position, velocity = s.position, s.velocity
         if kind == "gate_frame":
             position, velocity, rpy = gate_frame_view(position, velocity, rpy,
                                                       *self._frames(rows, course_index))
-        out = np.empty((self.num_envs, 39), dtype=np.float32)
-        build_observation(
+        return build_observation(
             out, position=position, velocity=velocity, rotmat=rotmat, rpy=rpy,
-            angular_velocity=s.angular_velocity, specific_force_body=self._specific_force,
-            gyro_body=s.angular_velocity,
+            angular_velocity=s.angular_velocity, specific_force_body=specific_force,
+            gyro_body=gyro,
             lookahead_offsets=ta.centers[rows[:, None], ahead] - s.position[:, None, :],
             velocity_world=s.velocity,
-            course_progress=np.minimum(course_index / ta.course_length, 1.0),
+            course_progress=np.minimum(course_index / ta.course_length[rows], 1.0),
             time_fraction=np.minimum(steps / self.max_steps, 1.0),
-            target_gate_fraction=(course_index % ta.num_gates) / ta.num_gates,
+            target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
         )
-        return out
 
     def privileged_observation(self) -> np.ndarray:
         """(N, 39 + D) what a critic may see that a pilot may not: the gate-frame 39-D

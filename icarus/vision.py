@@ -7,9 +7,10 @@ is what a competition pilot gets: for every env that captures a frame this contr
 1. ``icarus.render.CourseRenderer`` renders the env's track from the drone's pose with the
    camera model (``frame_depth`` thick frames: the competition's are 0.26 m);
 2. the frame is JPEG-encoded and decoded at ``jpeg_quality`` (the stream's compression);
-3. ``icarus.detector`` finds the openings and fills ``gate0_corners`` / ``gate1_corners``,
-   tracked from the env's last frame with the active gate index (the race status)
-   (``GateTracker``), or chosen by apparent size with ``target = "size"``.
+3. ``icarus.detector`` finds the openings and fills ``gate0_corners`` / ``gate1_corners``:
+   the target is the largest gate in view (``target = "size"``, the default, measured the
+   better) or is tracked from the env's last frame with the active gate index, the race
+   status (``target = "tracker"``, ``GateTracker``).
 
 The camera's rate, latency and history apply as with the model; its ``pixel_noise`` and
 ``dropout`` do not (the detector's own errors replace them). One renderer per distinct

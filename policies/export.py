@@ -202,10 +202,7 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
     activation = "tanh" if any(
         isinstance(m, torch.nn.Tanh) for m in policy.mlp_extractor.policy_net
     ) else "relu"
-    arrays: dict[str, np.ndarray] = {}
-    for i, layer in enumerate(linears):
-        arrays[f"w{i}"] = layer.weight.detach().numpy().astype(np.float32)
-        arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
+    arrays = linear_arrays(linears)
     norm = ObsNormalizer.from_file(vecnormalize_path)
     info = {"layers": len(linears), "activation": activation, **(meta or {})}
     info["normalized_obs"] = norm.mean is not None
@@ -215,6 +212,21 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
         size = arrays["w0"].shape[1]
         arrays["obs_mean"], arrays["obs_var"] = norm.mean[:size], norm.var[:size]
         info.update(clip_obs=norm.clip, epsilon=norm.epsilon)
+    return write_pilot_file(out, info, arrays)
+
+
+def linear_arrays(linears: list[Any]) -> dict[str, np.ndarray]:
+    """``w{i}`` / ``b{i}`` float32 arrays of torch ``Linear`` layers, in order."""
+    arrays: dict[str, np.ndarray] = {}
+    for i, layer in enumerate(linears):
+        arrays[f"w{i}"] = layer.weight.detach().numpy().astype(np.float32)
+        arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
+    return arrays
+
+
+def write_pilot_file(out: Path, info: dict[str, Any], arrays: dict[str, np.ndarray]) -> Path:
+    """The one writer of weights-only pilot files: ``info`` as the ``meta`` JSON and the
+    plain ``arrays`` into ``out`` (.npz), atomically (a temporary file renamed)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp.npz")
     np.savez_compressed(tmp, meta=np.array(json.dumps(info)), **arrays)
@@ -253,8 +265,4 @@ def ship_pilot(pilot: Path, out: Path, command: str, **meta: Any) -> Path:
         arrays = {k: data[k] for k in data.files if k != "meta"}
         info = json.loads(str(data["meta"]))
     info.update(command=command, **meta)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp.npz")
-    np.savez_compressed(tmp, meta=np.array(json.dumps(info)), **arrays)
-    tmp.replace(out)
-    return out
+    return write_pilot_file(out, info, arrays)

@@ -179,6 +179,8 @@ def write_pilot(student, stats: RunningStats, out: Path, meta: dict[str, Any]) -
     a recurrent student adds its GRU cell after the first layer, ``meta["recurrent"]``)."""
     import torch
 
+    from ..policies.export import linear_arrays, write_pilot_file
+
     if isinstance(student, RecurrentStudent):
         linears = [m for m in [*student.encoder, *student.head] if isinstance(m, torch.nn.Linear)]
         modules = [*student.encoder, *student.head]
@@ -190,10 +192,7 @@ def write_pilot(student, stats: RunningStats, out: Path, meta: dict[str, Any]) -
     else:
         linears = [m for m in student if isinstance(m, torch.nn.Linear)]
         modules, gru = list(student), {}
-    arrays: dict[str, np.ndarray] = {}
-    for i, layer in enumerate(linears):
-        arrays[f"w{i}"] = layer.weight.detach().numpy().astype(np.float32)
-        arrays[f"b{i}"] = layer.bias.detach().numpy().astype(np.float32)
+    arrays = linear_arrays(linears)
     for key, value in gru.items():
         arrays[key] = value.detach().numpy().astype(np.float32)
     arrays["obs_mean"] = stats.mean.astype(np.float32)
@@ -201,11 +200,7 @@ def write_pilot(student, stats: RunningStats, out: Path, meta: dict[str, Any]) -
     activation = "tanh" if any(isinstance(m, torch.nn.Tanh) for m in modules) else "relu"
     info = {"layers": len(linears), "activation": activation, **meta,
             "normalized_obs": True, "clip_obs": stats.clip, "epsilon": stats.epsilon}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp.npz")
-    np.savez_compressed(tmp, meta=np.array(json.dumps(info)), **arrays)
-    tmp.replace(out)
-    return out
+    return write_pilot_file(out, info, arrays)
 
 
 class Dataset:
