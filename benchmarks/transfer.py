@@ -3,11 +3,14 @@
     python benchmarks/transfer.py RUN_DIR [RUN_DIR ...] [--episodes 100] [--seeds 100 200]
 
 Each run directory is a pilot of `icarus train` (for example with
-configs/crazyflow-straight3.toml). It is flown without randomization on its
-own track and episode settings: on MuJoCo and PyBullet with the run's drone,
-and on crazyflow with crazyflow's own drone file (its airframe), 100 episodes
-on each evaluation seed. Writes benchmarks/results/transfer-<run name>.json
-and prints a Markdown row per backend.
+configs/crazyflow-straight3.toml). It is flown without randomization, from the
+track's start pose (a whole course: one lap of circle-8, whatever start gates
+the training drew), with the run's episode time, on every backend with the
+run's drone: on MuJoCo and PyBullet that drone is the physics; on crazyflow,
+which flies its own airframe, it is the label that turns the pilot's actions
+into commands, as in training. 100 episodes on each evaluation seed. Writes
+benchmarks/results/transfer-<run name>.json and prints a Markdown row per
+backend.
 """
 
 from __future__ import annotations
@@ -33,19 +36,16 @@ def main() -> None:
     from icarus.evaluation import evaluate, summarize
     from icarus.files import read_toml
     from icarus.policies.loader import load_policy
-    from icarus.registry import get_backend
 
     origin = provenance("python benchmarks/transfer.py " + " ".join(sys.argv[1:]))
     for run in args.runs:
         env_table = dict(read_toml(run / "config.toml", "run config")["env"])
         env_table["randomize"] = {}
+        env_table["random_start_gate"] = False
         track = read_toml(run / "config.toml", "run config")["train"]["track"]
         rows = {}
         for backend in args.backends:
             table = dict(env_table)
-            own = get_backend(backend).default_drone
-            if own:  # a simulator with its own airframe flies its drone file
-                table["drone"] = own
             for seed in args.seeds:
                 results = evaluate(
                     lambda n, table=table, backend=backend, seed=seed, track=track: make_env(

@@ -895,6 +895,8 @@ def sysid(
             start_value = start.motor_time_constant_falling
         elif name == "thrust_latency":
             start_value = start.thrust_delay
+        elif name == "thrust_saturation":
+            start_value = 1.0
         else:
             start_value = guess_values.get(name)
         table.add_row(name, f"{value:.5g}", f"{result.std[name]:.2g}", f"{start_value:.5g}")

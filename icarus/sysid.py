@@ -145,6 +145,10 @@ def _schedule() -> list[tuple[str, float, dict[str, Any]]]:
     phases: list[tuple[str, float, dict[str, Any]]] = [("hold", 1.0, {})]
     for level in (0.35, -0.35, 0.7, -0.7, 1.0, -1.0, 0.2, -0.2):  # thrust steps (action)
         phases += [("thrust", 0.3 if abs(level) < 1 else 0.2, {"delta": level}), ("hold", 0.8, {})]
+    # long cuts and a long burst: the idle floor and the saturation at steady state (short
+    # steps leave the motors mid-transient, where a lag can stand in for either)
+    for level, seconds in ((-1.0, 0.6), (1.0, 0.4), (-1.0, 0.4)):
+        phases += [("thrust", seconds, {"delta": level}), ("hold", 1.5, {})]
     phases += [("thrust_sweep", 3.0, {"amplitude": 0.45, "f0": 0.5, "f1": 6.0}), ("hold", 0.8, {})]
     for axis in (0, 1, 2):  # rate steps out and back, then chirps
         for size in (0.3, -0.5):
@@ -241,6 +245,9 @@ def _parameters(guess: DroneParams) -> list[tuple[str, str, int | None]]:
     """The continuous parameters of the fit: (name, DroneParams field, axis or None)."""
     names: list[tuple[str, str, int | None]] = [
         ("thrust_to_weight", "thrust_to_weight", None),
+        # the share of the full-throttle thrust the motors can give (<= 1): a simulator
+        # whose airframe saturates below the command range of the drone it was flown with
+        ("thrust_saturation", "thrust_saturation", None),
         ("idle_thrust_fraction", "idle_thrust_fraction", None),
         ("motor_time_constant", "motor_time_constant", None),
         ("motor_time_constant_down", "motor_time_constant_down", None),
@@ -262,6 +269,9 @@ def _parameters(guess: DroneParams) -> list[tuple[str, str, int | None]]:
 def _vector(drone: DroneParams, names) -> np.ndarray:
     out = []
     for _, fieldname, axis in names:
+        if fieldname == "thrust_saturation":  # not a drone field: a drone file saturates
+            out.append(1.0)                   # at its own full throttle
+            continue
         value = getattr(drone, fieldname)
         if fieldname == "motor_time_constant_down":
             value = drone.motor_time_constant_falling
@@ -281,13 +291,20 @@ def _batch(guess: DroneParams, names, thetas: np.ndarray, rate_delay: np.ndarray
                "rate_gain": "rate_p", "rate_integral_gain": "rate_i",
                "rate_derivative_gain": "rate_d"}
     values: dict[str, np.ndarray] = {}
+    saturation = np.ones((rows, 1))
     for j, (_, fieldname, axis) in enumerate(names):
+        if fieldname == "thrust_saturation":
+            saturation[:, 0] = thetas[:, j]
+            continue
         target = targets[fieldname]
         array = values.setdefault(target, getattr(batch, target).copy())
         array[:, 0 if axis is None else axis] = thetas[:, j]
     values["rate_latency"] = (rate_delay * dt)[:, None]
     values["thrust_latency"] = (thrust_delay * dt)[:, None]
     batch.apply(np.arange(rows), values)
+    # the command range stays thrust_to_weight (the actions were mapped with it); the motors
+    # give at most `saturation` of it; the idle thrust keeps its absolute value
+    batch.max_motor_thrust *= saturation
     return batch
 
 
@@ -370,6 +387,10 @@ class _Problem:
         # a rate loop's gain must stay > 0 (a drone file's rule), also on an axis the
         # flight hardly excites (a straight course's roll and yaw)
         self.lower[[i for i, n in enumerate(names) if n[1] == "rate_gain"]] = 0.1
+        self.upper = np.full(len(names), np.inf)
+        self.is_saturation = np.array([n[1] == "thrust_saturation" for n in names])
+        self.lower[self.is_saturation] = 0.3
+        self.upper[self.is_saturation] = 1.0
         # finite-difference steps: a time constant needs about a physics step to show
         self.is_tau = np.array([n[1].startswith("motor_time_constant") for n in names])
 
@@ -380,7 +401,13 @@ class _Problem:
 
     def steps(self, theta: np.ndarray) -> np.ndarray:
         small = np.where(self.is_tau, self.dt, 1e-4)
-        return np.maximum(small, 1e-3 * np.abs(theta))
+        steps = np.maximum(small, 1e-3 * np.abs(theta))
+        # the saturation sits at its upper bound (1) unless the data says otherwise, where a
+        # step up changes nothing: its difference is taken downwards
+        return np.where(self.is_saturation, -np.maximum(steps, 2e-3), steps)
+
+    def clip(self, theta: np.ndarray) -> np.ndarray:
+        return np.clip(theta, self.lower, self.upper)
 
     def gauss_newton(self, thetas: np.ndarray, free: list[int], rate_delay: np.ndarray,
                      thrust_delay: np.ndarray, channels: str, iterations: int,
@@ -403,7 +430,8 @@ class _Problem:
                 jtj = jac.T @ jac
                 step = np.linalg.solve(jtj + damping * np.diag(np.maximum(np.diag(jtj), 1e-12)),
                                        jac.T @ base)
-                thetas[i, free] = np.maximum(thetas[i, free] - step, self.lower[free])
+                thetas[i, free] = np.clip(thetas[i, free] - step, self.lower[free],
+                                          self.upper[free])
         final = self.residuals(thetas, rate_delay, thrust_delay, channels)
         return thetas, (final ** 2).sum(axis=1)
 
@@ -429,7 +457,7 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     candidates = np.arange(0, int(round(max_latency / dt)) + 1)
     rate_free = [i for i, n in enumerate(names) if n[1].startswith("rate_")]
     thrust_free = [i for i, n in enumerate(names) if n[1] in (
-        "thrust_to_weight", "idle_thrust_fraction", "motor_time_constant",
+        "thrust_to_weight", "thrust_saturation", "idle_thrust_fraction", "motor_time_constant",
         "motor_time_constant_down")]
     rate_d = int(delay_steps(np.array([guess.command_latency]), dt)[0])
     thrust_d = int(delay_steps(np.array([guess.thrust_delay]), dt)[0])
@@ -462,7 +490,7 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
             new_cost = cost
             for _ in range(8):
                 damped = jtj + lam * np.diag(np.maximum(np.diag(jtj), 1e-12))
-                candidate = np.maximum(theta - np.linalg.solve(damped, jtr), problem.lower)
+                candidate = problem.clip(theta - np.linalg.solve(damped, jtr))
                 new_cost = float((problem.residuals(candidate[None], [rate_d], [thrust_d])
                                   ** 2).sum())
                 if new_cost < cost:
@@ -485,6 +513,15 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
                                        iterations if round_ == 1 else iterations // 2,
                                        f"fit {round_}")
         used += n
+    # the thrust path once more on the vertical specific force alone: where the rate loop
+    # cannot be modelled exactly (a simulator's own), the gyro channel would otherwise pull
+    # the idle floor and the motor lags to stand in for it
+    rows, _ = problem.gauss_newton(theta[None], thrust_free, np.array([rate_d]),
+                                   np.array([thrust_d]), "z", 4)
+    # and the rate loop again to the gyro, with that thrust path
+    rows, _ = problem.gauss_newton(rows, rate_free, np.array([rate_d]), np.array([thrust_d]),
+                                   "g", 3)
+    theta = rows[0]
     # the latencies once more, one step either side, with the continuous fit
     around = [(a, b) for a in (rate_d - 1, rate_d, rate_d + 1) for b in
               (thrust_d - 1, thrust_d, thrust_d + 1) if a >= 0 and b >= 0]
@@ -516,6 +553,12 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     values["command_latency"] = rate_d * dt
     values["thrust_latency"] = thrust_d * dt
     stds = {name: float(s) for (name, _, _), s in zip(names, std, strict=True)}
+    # reported as the drone file has them: its thrust range is the saturated one
+    saturation = values["thrust_saturation"]
+    values["thrust_to_weight"] *= saturation
+    stds["thrust_to_weight"] *= saturation
+    values["idle_thrust_fraction"] /= saturation
+    stds["idle_thrust_fraction"] /= saturation
     stds["command_latency"] = stds["thrust_latency"] = dt / 2  # the grid's resolution
     return FitResult(_fitted_drone(guess, names, theta, rate_d * dt, thrust_d * dt), values,
                      stds, rms, used, time.perf_counter() - t0, rate_d, thrust_d)
@@ -524,8 +567,11 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
 def _fitted_drone(guess: DroneParams, names, theta: np.ndarray, latency: float,
                   thrust_latency: float) -> DroneParams:
     fields: dict[str, Any] = guess.to_dict()
+    saturation = 1.0
     for (_, fieldname, axis), value in zip(names, theta, strict=True):
-        if axis is None:
+        if fieldname == "thrust_saturation":
+            saturation = float(value)
+        elif axis is None:
             fields[fieldname] = float(value)
         else:
             vec = list(fields[fieldname])
@@ -533,6 +579,11 @@ def _fitted_drone(guess: DroneParams, names, theta: np.ndarray, latency: float,
             fields[fieldname] = vec
     fields["command_latency"] = latency
     fields["thrust_latency"] = thrust_latency
+    # a drone file's full throttle is its motors' limit: the saturated range becomes the
+    # file's thrust range (its actions then never ask for more than the airframe gives),
+    # with the same idle thrust in newtons
+    fields["thrust_to_weight"] *= saturation
+    fields["idle_thrust_fraction"] /= saturation
     fields["idle_thrust_fraction"] = min(fields["idle_thrust_fraction"],
                                          0.999 / fields["thrust_to_weight"])
     fields["name"] = f"{guess.name}-fitted"

@@ -90,3 +90,54 @@ def test_parity_with_mujoco_is_a_figure_not_a_pass_mark_for_a_simulator():
                                       "--parity"])
     assert result.exit_code == 0, result.stdout
     assert "FAIL parity" in result.stdout and "informational" in result.stdout
+
+
+@pytest.fixture(scope="module")
+def fitted_on_crazyflow():
+    """`icarus sysid` on crazyflow as the shipped file was made (labelled `crazyflie`, whose
+    full command asks for more thrust than the cf21B_500's motors give)."""
+    from icarus.drone import get_preset
+    from icarus.sysid import identify
+
+    guess = get_preset("crazyflie").model_copy(update={
+        "rate_controller": "pid", "motor_time_constant": 0.05, "idle_thrust_fraction": 0.05})
+    _, result = identify("crazyflow", get_preset("crazyflie"), guess, seconds_scale=0.6)
+    return result
+
+
+def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
+    """The fit sees only reset/step and the observation; crazyflow's own parameter file is
+    the truth: the motors' thrust range (thrust_min, thrust_max per motor over its 43.4 g)
+    and its drag matrix, within 5 %. The thrust range is the saturated one: the
+    `crazyflie` label's full command is 2.25 g, the airframe gives 1.88 g."""
+    from crazyflow.drones import Drone
+    from crazyflow.dynamics import Dynamics
+    from crazyflow.dynamics import load_params
+
+    truth = load_params(Dynamics.first_principles, Drone.cf21B_500)
+    mass = float(truth["mass"])
+    max_accel = 4 * float(truth["thrust_max"]) / mass
+    idle_accel = 4 * float(truth["thrust_min"]) / mass
+    drag = -np.diag(np.asarray(truth["drag_matrix"], dtype=np.float64)) / mass
+    fitted = fitted_on_crazyflow.drone
+    assert fitted.max_collective_accel == pytest.approx(max_accel, rel=0.05)
+    assert fitted.idle_thrust_fraction * fitted.max_collective_accel == pytest.approx(
+        idle_accel, rel=0.05)
+    np.testing.assert_allclose(fitted.drag_linear, drag, rtol=0.05)
+    assert fitted_on_crazyflow.values["thrust_saturation"] < 0.9
+
+
+def test_the_shipped_drone_file_is_what_sysid_fits_today(fitted_on_crazyflow):
+    """The plugin's cf21B_500.toml is this fit (tests/test_contract.py runs every check on
+    crazyflow with that file, and none is a known deviation any more)."""
+    from icarus.drone import resolve_drone
+    from icarus.registry import get_backend
+
+    cls = get_backend("crazyflow")
+    assert cls.known_deviations == {}
+    shipped, fitted = resolve_drone(cls.default_drone), fitted_on_crazyflow.drone
+    for name in ("thrust_to_weight", "idle_thrust_fraction", "motor_time_constant",
+                 "motor_time_constant_down", "command_latency", "thrust_latency"):
+        assert getattr(shipped, name) == pytest.approx(getattr(fitted, name), rel=0.01), name
+    np.testing.assert_allclose(shipped.drag_linear, fitted.drag_linear, rtol=0.01)
+    np.testing.assert_allclose(shipped.rate_gain, fitted.rate_gain, rtol=0.01)

@@ -89,13 +89,6 @@ class CrazyflowRaceEnv(DroneRacingEnv):
     options_model: ClassVar[type[BaseModel]] = CrazyflowOptions
     #: The drone file that describes crazyflow's cf21B_500 (fitted with ``icarus sysid``).
     default_drone: ClassVar[str | None] = str(DRONE_FILE)
-    known_deviations: ClassVar[dict[str, str]] = {
-        "free_fall": "crazyflow's rotors follow a nonlinear law in rotor speed (viscous and "
-                     "quadratic drag, spin-up and spin-down apart) that ICARUS's first-order "
-                     "motor model in thrust cannot represent: the fitted model falls 8 % of g "
-                     "slower than crazyflow from hover at zero throttle",
-    }
-
     def physics_init(self) -> None:
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
         with _quiet_in_tmp():
