@@ -24,6 +24,8 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="a run directory of `icarus train`")
     parser.add_argument("name", help="the shipped pilot's name (policies/pretrained/NAME.npz)")
     parser.add_argument("--command", required=True, help="the command that trained it")
+    parser.add_argument("--intended-for", nargs="+", metavar="BACKEND",
+                        help="the backends it is meant to fly (default: the one it trained on)")
     args = parser.parse_args()
 
     from icarus.errors import IcarusUserError
@@ -35,8 +37,9 @@ def main() -> None:
         if not config.is_file():
             raise IcarusUserError(f"{args.run}: no config.toml; give a run directory")
         env = tomllib.loads(config.read_text()).get("env", {})
+        extra = {"intended_for": args.intended_for} if args.intended_for else {}
         out = ship_pilot(args.run / "pilot.npz", PILOTS_DIR / f"{args.name}.npz", args.command,
-                         env_defaults=eval_defaults(env))
+                         env_defaults=eval_defaults(env), **extra)
     except IcarusUserError as exc:
         sys.exit(f"error: {exc}")
     print(f"shipped {out}")

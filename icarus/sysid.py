@@ -1,7 +1,8 @@
 """System identification: measure a backend's drone through the public env API, fit a drone file.
 
 ``identify(backend, guess)`` flies an excitation on the backend (``excite``:
-thrust steps and sweeps, full throttle and zero throttle, rate steps and
+thrust steps and sweeps, full throttle and zero throttle (short, and long
+enough to settle), rate steps and
 chirps on each axis alone and together, level runs at several speeds along
 and across the body) through ``reset``/``step`` and the observation only,
 records the actions and observations (a ``Recording``; ``--log`` reads the
@@ -445,7 +446,14 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
        every candidate thrust latency the thrust range, idle thrust and motor time
        constants to the vertical specific force; the best candidates are kept;
     2. every continuous field together, Levenberg-Marquardt on both channels;
-    3. the latencies once more, one step either side.
+    3. the thrust path once more on the vertical specific force alone and the rate loop
+       on the gyro (a simulator's own rate loop would otherwise pull the idle floor and
+       the motor lags to stand in for it);
+    4. the latencies once more, one step either side.
+
+    The motors' saturation (``thrust_saturation``, the share of the recorded actions'
+    full command the airframe gives, at most 1) is fitted with the thrust path; the
+    fitted drone's thrust range is the saturated one.
     """
     t0 = time.perf_counter()
     if rec.valid.sum() < 50:

@@ -3,10 +3,12 @@
 Skipped where the plugin is not installed (``make setup`` installs it).
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-pytest.importorskip("icarus_crazyflow")
+icarus_crazyflow = pytest.importorskip("icarus_crazyflow")
 
 import icarus  # noqa: E402
 from icarus.control import command_to_action  # noqa: E402
@@ -94,15 +96,38 @@ def test_parity_with_mujoco_is_a_figure_not_a_pass_mark_for_a_simulator():
 
 @pytest.fixture(scope="module")
 def fitted_on_crazyflow():
-    """`icarus sysid` on crazyflow as the shipped file was made (labelled `crazyflie`, whose
-    full command asks for more thrust than the cf21B_500's motors give)."""
-    from icarus.drone import get_preset
+    """`icarus sysid` on crazyflow as the shipped file was made: labelled `crazyflie` (whose
+    full command asks for more thrust than the cf21B_500's motors give), from the shipped
+    guess."""
+    from icarus.drone import get_preset, resolve_drone
     from icarus.sysid import identify
 
-    guess = get_preset("crazyflie").model_copy(update={
-        "rate_controller": "pid", "motor_time_constant": 0.05, "idle_thrust_fraction": 0.05})
-    _, result = identify("crazyflow", get_preset("crazyflie"), guess, seconds_scale=0.6)
+    _, result = identify("crazyflow", get_preset("crazyflie"), resolve_drone(GUESS),
+                         seconds_scale=0.6)
     return result
+
+
+GUESS = str(Path(icarus_crazyflow.__file__).with_name("cf21B_500-guess.toml"))
+
+
+def _crazyflow_truth() -> dict:
+    from crazyflow.drones import Drone
+    from crazyflow.dynamics import Dynamics, load_params
+
+    return load_params(Dynamics.first_principles, Drone.cf21B_500)
+
+
+def test_the_guess_has_crazyflows_airframe_geometry():
+    """Mass, inertia and arm are not identifiable from mass-normalized data: the fit keeps
+    the guess's, so the shipped guess carries crazyflow's own (its X arm: L to the body
+    axes is arm / sqrt 2). The crazyflie preset's (27 g, 2.0's inertia) gave the airframe
+    25-40 % too much roll and pitch authority at full throttle."""
+    from icarus.drone import resolve_drone
+
+    truth, guess = _crazyflow_truth(), resolve_drone(GUESS)
+    assert guess.mass == pytest.approx(float(truth["mass"]))
+    np.testing.assert_allclose(guess.inertia, np.diag(np.asarray(truth["J"])), rtol=1e-9)
+    assert guess.arm_length / np.sqrt(2) == pytest.approx(float(truth["L"]), rel=1e-3)
 
 
 def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
@@ -110,11 +135,7 @@ def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
     the truth: the motors' thrust range (thrust_min, thrust_max per motor over its 43.4 g)
     and its drag matrix, within 5 %. The thrust range is the saturated one: the
     `crazyflie` label's full command is 2.25 g, the airframe gives 1.88 g."""
-    from crazyflow.drones import Drone
-    from crazyflow.dynamics import Dynamics
-    from crazyflow.dynamics import load_params
-
-    truth = load_params(Dynamics.first_principles, Drone.cf21B_500)
+    truth = _crazyflow_truth()
     mass = float(truth["mass"])
     max_accel = 4 * float(truth["thrust_max"]) / mass
     idle_accel = 4 * float(truth["thrust_min"]) / mass
