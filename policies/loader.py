@@ -22,6 +22,7 @@ PILOTS_DIR = Path(__file__).parent / "pretrained"
 SHIPPED_PILOTS: dict[str, str] = {
     "pretrained": "straight3.npz",
     "crazyflow-straight3": "crazyflow-straight3.npz",
+    "crazyflow-circle8": "crazyflow-circle8.npz",
     "generalist": "generalist.npz",
     # course pilots of the racing benchmark (configs/racing/, docs/results.md "Racing")
     "split-s-racer": "split-s-racer.npz",

@@ -14,7 +14,9 @@ from icarus.policies.loader import SHIPPED_PILOTS, pilot_file_meta
 COURSE_PILOTS = [name for name in SHIPPED_PILOTS
                  if pilot_file_meta(name).get("track") in ("split-s", "circle-8",
                                                            "grandprix-17")
-                 and pilot_file_meta(name).get("observation") != "deployable"]
+                 and pilot_file_meta(name).get("observation") != "deployable"
+                 # pilots for a third-party simulator have their own tests (test_crazyflow.py)
+                 and "crazyflow" not in pilot_file_meta(name).get("intended_for", [])]
 
 
 def test_a_course_pilot_ships_for_each_benchmark_course():

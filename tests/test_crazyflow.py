@@ -68,16 +68,22 @@ def test_backend_options_pick_the_airframe():
         icarus.make_env("crazyflow", backend_options={"drone": 5})
 
 
-def test_the_shipped_crazyflow_pilot_flies_crazyflow():
-    """Trained only on MuJoCo (the sysid-fitted drone, randomized); flown on crazyflow."""
+@pytest.mark.parametrize("name,track", [("crazyflow-straight3", "straight-3"),
+                                        ("crazyflow-circle8", "circle-8")])
+def test_the_shipped_crazyflow_pilots_fly_crazyflow(name, track):
+    """Trained only on MuJoCo (the sysid-fitted drone, randomized); flown on crazyflow with
+    the drone file they were trained on (crazyflow's fitted file), a whole lap from the
+    start. The benchmark flies 100 / 100 % of 100 laps per seed on both (results.md)."""
     from icarus.evaluation import evaluate, summarize
-    from icarus.policies.loader import load_policy
+    from icarus.policies.loader import load_policy, pilot_file_meta
     from icarus.registry import get_backend
 
     drone = get_backend("crazyflow").default_drone
-    results = evaluate(lambda n: icarus.make_env("crazyflow", "straight-3", num_envs=n, seed=5,
-                                                 drone=drone),
-                       lambda env: load_policy("crazyflow-straight3", env), episodes=20, seed=5)
+    assert pilot_file_meta(name)["drone"] == icarus.drone.resolve_drone(drone).name
+    episode_time = pilot_file_meta(name)["env_defaults"]["episode_time"]
+    results = evaluate(lambda n: icarus.make_env("crazyflow", track, num_envs=n, seed=5,
+                                                 drone=drone, episode_time=episode_time),
+                       lambda env: load_policy(name, env), episodes=20, seed=5)
     assert summarize(results, {})["metrics"]["success_rate_pct"] >= 90.0
 
 
