@@ -694,12 +694,8 @@ def plot_sysid(rec, result, guess, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .sysid import _parameters, _vector, predict
-
-    names = _parameters(guess)
-    theta = _vector(result.drone, names)[None]
-    spec, gyro = predict(rec, guess, names, theta, np.array([result.rate_delay_steps]),
-                         np.array([result.thrust_delay_steps]))
+    spec, gyro = result.prediction(rec, guess)
+    spec, gyro = spec[:, None], gyro[:, None]
     t = np.arange(rec.steps) / rec.control_hz
     fig, axes = plt.subplots(6, 1, figsize=(11, 11), sharex=True)
     for i, axis in enumerate("xyz"):

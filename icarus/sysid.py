@@ -352,6 +352,16 @@ class FitResult:
     fit_time: float
     rate_delay_steps: int
     thrust_delay_steps: int
+    #: the fitted vector in ``_parameters(guess)`` order (the command scaling and the
+    #: saturation apart, as the fit flew them); ``prediction`` re-flies it
+    theta: np.ndarray = field(default=None, repr=False)
+
+    def prediction(self, rec: Recording, guess: DroneParams) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 3) specific force and (T, 3) gyro of the fitted model over ``rec``."""
+        spec, gyro = predict(rec, guess, _parameters(guess), self.theta[None],
+                             np.array([self.rate_delay_steps]),
+                             np.array([self.thrust_delay_steps]))
+        return spec[:, 0], gyro[:, 0]
 
     def report(self) -> dict[str, Any]:
         return {"drone": self.drone.to_dict(), "fitted": self.values, "std": self.std,
@@ -569,7 +579,7 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     stds["idle_thrust_fraction"] /= saturation
     stds["command_latency"] = stds["thrust_latency"] = dt / 2  # the grid's resolution
     return FitResult(_fitted_drone(guess, names, theta, rate_d * dt, thrust_d * dt), values,
-                     stds, rms, used, time.perf_counter() - t0, rate_d, thrust_d)
+                     stds, rms, used, time.perf_counter() - t0, rate_d, thrust_d, theta.copy())
 
 
 def _fitted_drone(guess: DroneParams, names, theta: np.ndarray, latency: float,

@@ -108,9 +108,8 @@ def fitted_on_crazyflow():
     from icarus.drone import get_preset, resolve_drone
     from icarus.sysid import identify
 
-    _, result = identify("crazyflow", get_preset("crazyflie"), resolve_drone(GUESS),
-                         seconds_scale=0.6)
-    return result
+    return identify("crazyflow", get_preset("crazyflie"), resolve_drone(GUESS),
+                    seconds_scale=0.6)
 
 
 GUESS = str(Path(icarus_crazyflow.__file__).with_name("cf21B_500-guess.toml"))
@@ -146,12 +145,27 @@ def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
     max_accel = 4 * float(truth["thrust_max"]) / mass
     idle_accel = 4 * float(truth["thrust_min"]) / mass
     drag = -np.diag(np.asarray(truth["drag_matrix"], dtype=np.float64)) / mass
-    fitted = fitted_on_crazyflow.drone
+    result = fitted_on_crazyflow[1]
+    fitted = result.drone
     assert fitted.max_collective_accel == pytest.approx(max_accel, rel=0.05)
     assert fitted.idle_thrust_fraction * fitted.max_collective_accel == pytest.approx(
         idle_accel, rel=0.05)
     np.testing.assert_allclose(fitted.drag_linear, drag, rtol=0.05)
-    assert fitted_on_crazyflow.values["thrust_saturation"] < 0.9
+    assert result.values["thrust_saturation"] < 0.9
+
+
+def test_the_fit_replays_as_fitted(fitted_on_crazyflow):
+    """What `--plot` draws is the fitted model's flight: its residuals are the reported ones
+    (re-flying the written file's fields instead would map the recorded actions with the
+    saturated range and sit 1.5 m/s^2 low on the accelerometer)."""
+    from icarus.drone import resolve_drone
+
+    rec, result = fitted_on_crazyflow
+    spec, gyro = result.prediction(rec, resolve_drone(GUESS))
+    res = spec[rec.valid] - rec.specific_force[1:][rec.valid]
+    assert np.sqrt(np.mean(res[:, 2] ** 2)) == pytest.approx(
+        result.residual_rms["specific_force_z"], rel=1e-9)
+    assert abs(res[:, 2].mean()) < 0.1
 
 
 def test_the_shipped_drone_file_is_what_sysid_fits_today(fitted_on_crazyflow):
@@ -162,7 +176,7 @@ def test_the_shipped_drone_file_is_what_sysid_fits_today(fitted_on_crazyflow):
 
     cls = get_backend("crazyflow")
     assert cls.known_deviations == {}
-    shipped, fitted = resolve_drone(cls.default_drone), fitted_on_crazyflow.drone
+    shipped, fitted = resolve_drone(cls.default_drone), fitted_on_crazyflow[1].drone
     for name in ("thrust_to_weight", "idle_thrust_fraction", "motor_time_constant",
                  "motor_time_constant_down", "command_latency", "thrust_latency"):
         assert getattr(shipped, name) == pytest.approx(getattr(fitted, name), rel=0.01), name
