@@ -42,6 +42,7 @@ def main() -> None:
         env_table = dict(read_toml(run / "config.toml", "run config")["env"])
         env_table["randomize"] = {}
         env_table["random_start_gate"] = False
+        env_table["start_trajectory"] = None
         track = read_toml(run / "config.toml", "run config")["train"]["track"]
         rows = {}
         for backend in args.backends:

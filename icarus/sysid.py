@@ -354,10 +354,13 @@ class FitResult:
     thrust_delay_steps: int
     #: the fitted vector in ``_parameters(guess)`` order (the command scaling and the
     #: saturation apart, as the fit flew them); ``prediction`` re-flies it
-    theta: np.ndarray = field(default=None, repr=False)
+    theta: np.ndarray = field(default=None, repr=False, compare=False)
 
     def prediction(self, rec: Recording, guess: DroneParams) -> tuple[np.ndarray, np.ndarray]:
-        """(T, 3) specific force and (T, 3) gyro of the fitted model over ``rec``."""
+        """(T, 3) specific force and (T, 3) gyro of the fitted model over ``rec``; ``guess``
+        is the fit's own (its kept fields and the order of the vector)."""
+        if self.theta is None:
+            raise ValueError("this FitResult carries no fitted vector (theta); make it with fit")
         spec, gyro = predict(rec, guess, _parameters(guess), self.theta[None],
                              np.array([self.rate_delay_steps]),
                              np.array([self.thrust_delay_steps]))
@@ -402,6 +405,7 @@ class _Problem:
         self.is_saturation = np.array([n[1] == "thrust_saturation" for n in names])
         self.lower[self.is_saturation] = 0.3
         self.upper[self.is_saturation] = 1.0
+        self.scaling = [i for i, n in enumerate(names) if n[0] == "thrust_to_weight"][0]
         # finite-difference steps: a time constant needs about a physics step to show
         self.is_tau = np.array([n[1].startswith("motor_time_constant") for n in names])
 
@@ -418,7 +422,12 @@ class _Problem:
         return np.where(self.is_saturation, -np.maximum(steps, 2e-3), steps)
 
     def clip(self, theta: np.ndarray) -> np.ndarray:
-        return np.clip(theta, self.lower, self.upper)
+        """Rows within the bounds, and a saturated range that can still hover (> 1.01 g)."""
+        theta = np.clip(theta, self.lower, self.upper)
+        if self.is_saturation.any():
+            sat, scale = np.flatnonzero(self.is_saturation)[0], self.scaling
+            theta[..., sat] = np.clip(theta[..., sat], 1.01 / theta[..., scale], 1.0)
+        return theta
 
     def gauss_newton(self, thetas: np.ndarray, free: list[int], rate_delay: np.ndarray,
                      thrust_delay: np.ndarray, channels: str, iterations: int,
@@ -441,8 +450,9 @@ class _Problem:
                 jtj = jac.T @ jac
                 step = np.linalg.solve(jtj + damping * np.diag(np.maximum(np.diag(jtj), 1e-12)),
                                        jac.T @ base)
-                thetas[i, free] = np.clip(thetas[i, free] - step, self.lower[free],
-                                          self.upper[free])
+                row = thetas[i].copy()
+                row[free] -= step
+                thetas[i, free] = self.clip(row)[free]
         final = self.residuals(thetas, rate_delay, thrust_delay, channels)
         return thetas, (final ** 2).sum(axis=1)
 
@@ -534,12 +544,14 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     # the thrust path once more on the vertical specific force alone: where the rate loop
     # cannot be modelled exactly (a simulator's own), the gyro channel would otherwise pull
     # the idle floor and the motor lags to stand in for it
-    rows, _ = problem.gauss_newton(theta[None], thrust_free, np.array([rate_d]),
-                                   np.array([thrust_d]), "z", 4)
-    # and the rate loop again to the gyro, with that thrust path
-    rows, _ = problem.gauss_newton(rows, rate_free, np.array([rate_d]), np.array([thrust_d]),
-                                   "g", 3)
-    theta = rows[0]
+    # (each pass kept only where it lowers its own channel's cost)
+    for free, channel, n in ((thrust_free, "z", 4), (rate_free, "g", 3)):
+        before = float((problem.residuals(theta[None], [rate_d], [thrust_d], channel) ** 2)
+                       .sum())
+        rows, costs = problem.gauss_newton(theta[None], free, np.array([rate_d]),
+                                           np.array([thrust_d]), channel, n)
+        if costs[0] < before:
+            theta = rows[0]
     # the latencies once more, one step either side, with the continuous fit
     around = [(a, b) for a in (rate_d - 1, rate_d, rate_d + 1) for b in
               (thrust_d - 1, thrust_d, thrust_d + 1) if a >= 0 and b >= 0]
@@ -555,10 +567,10 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     jac = ((r[1:] - r[0]) / steps[:, None]).T
     m, p = jac.shape
     sigma2 = float((r[0] ** 2).sum()) / max(m - p, 1)
-    try:
-        std = np.sqrt(np.maximum(np.diag(sigma2 * np.linalg.inv(jac.T @ jac)), 0.0))
-    except np.linalg.LinAlgError:
-        std = np.full(p, np.nan)
+    # pseudo-inverse: a field the data never moves (a saturation never reached) has a zero
+    # column; it gets no uncertainty of its own instead of taking every other one with it
+    cov = sigma2 * np.linalg.pinv(jac.T @ jac)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     spec, gy = predict(rec, guess, names, theta[None], np.array([rate_d]), np.array([thrust_d]))
     valid = rec.valid
     res_f = spec[valid, 0] - rec.specific_force[1:][valid]
@@ -571,12 +583,18 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     values["command_latency"] = rate_d * dt
     values["thrust_latency"] = thrust_d * dt
     stds = {name: float(s) for (name, _, _), s in zip(names, std, strict=True)}
-    # reported as the drone file has them: its thrust range is the saturated one
-    saturation = values["thrust_saturation"]
-    values["thrust_to_weight"] *= saturation
-    stds["thrust_to_weight"] *= saturation
-    values["idle_thrust_fraction"] /= saturation
-    stds["idle_thrust_fraction"] /= saturation
+    # reported as the drone file has them: its thrust range is the saturated one (a * s and
+    # idle / s, their uncertainties from the covariance, correlations included)
+    index = {name: j for j, (name, _, _) in enumerate(names)}
+    ia, js, ji = index["thrust_to_weight"], index["thrust_saturation"], \
+        index["idle_thrust_fraction"]
+    a, sat, idle = theta[ia], theta[js], theta[ji]
+    values["thrust_to_weight"], values["idle_thrust_fraction"] = a * sat, idle / sat
+    stds["thrust_to_weight"] = float(np.sqrt(max(
+        sat ** 2 * cov[ia, ia] + a ** 2 * cov[js, js] + 2 * a * sat * cov[ia, js], 0.0)))
+    stds["idle_thrust_fraction"] = float(np.sqrt(max(
+        cov[ji, ji] / sat ** 2 + idle ** 2 * cov[js, js] / sat ** 4
+        - 2 * idle * cov[ji, js] / sat ** 3, 0.0)))
     stds["command_latency"] = stds["thrust_latency"] = dt / 2  # the grid's resolution
     return FitResult(_fitted_drone(guess, names, theta, rate_d * dt, thrust_d * dt), values,
                      stds, rms, used, time.perf_counter() - t0, rate_d, thrust_d, theta.copy())

@@ -79,7 +79,10 @@ def test_the_shipped_crazyflow_pilots_fly_crazyflow(name, track):
     from icarus.registry import get_backend
 
     drone = get_backend("crazyflow").default_drone
-    assert pilot_file_meta(name)["drone"] == icarus.drone.resolve_drone(drone).name
+    # trained on today's drone file (its name alone is the same as the earlier fits')
+    trained = icarus.drone.DroneParams.model_validate(pilot_file_meta(name)["drone_params"])
+    assert trained.thrust_to_weight == pytest.approx(
+        icarus.drone.resolve_drone(drone).thrust_to_weight, rel=1e-9)
     episode_time = pilot_file_meta(name)["env_defaults"]["episode_time"]
     results = evaluate(lambda n: icarus.make_env("crazyflow", track, num_envs=n, seed=5,
                                                  drone=drone, episode_time=episode_time),

@@ -58,6 +58,9 @@ def test_a_hidden_drone_is_recovered_within_5_percent(identified):
     assert abs(fitted.command_latency - truth.command_latency) <= dt + 1e-9
     assert abs(fitted.thrust_delay - truth.thrust_delay) <= dt + 1e-9
     assert set(result.std) == set(result.values)
+    assert all(np.isfinite(v) for v in result.std.values())
+    # an engine backend's label is its truth: its motors give the whole command range
+    assert result.values["thrust_saturation"] == pytest.approx(1.0, abs=1e-3)
     assert result.residual_rms["gyro_x"] < 0.01 and result.residual_rms["specific_force_z"] < 0.05
 
 
@@ -104,9 +107,11 @@ def test_cli_writes_a_drone_file_that_loads_with_drone(identified, tmp_path):
     Recording(50, 500, rec.actions[:n], rec.velocity[:n + 1], rec.rpy[:n + 1], rec.gyro[:n + 1],
               rec.specific_force[:n + 1], rec.start[:n + 1]).write_csv(log)
     out, report = tmp_path / "fitted.toml", tmp_path / "report.json"
+    plot = tmp_path / "fit.png"
     result = CliRunner().invoke(app, ["sysid", "--log", str(log), "--guess", "racer", "--out",
-                                      str(out), "--json", str(report)])
+                                      str(out), "--json", str(report), "--plot", str(plot)])
     assert result.exit_code == 0, result.output
+    assert plot.stat().st_size > 10_000
     data = json.loads(report.read_text())
     assert {"fitted", "std", "residual_rms", "drone"} <= set(data)
     check = CliRunner().invoke(app, ["check-backend", "mujoco", "--drone", str(out), "--check",
