@@ -39,17 +39,17 @@ def main() -> None:
 
     origin = provenance("python benchmarks/transfer.py " + " ".join(sys.argv[1:]))
     for run in args.runs:
-        env_table = dict(read_toml(run / "config.toml", "run config")["env"])
+        config = read_toml(run / "config.toml", "run config")
+        env_table = dict(config["env"])
         env_table["randomize"] = {}
         env_table["random_start_gate"] = False
         env_table["start_trajectory"] = None
-        track = read_toml(run / "config.toml", "run config")["train"]["track"]
+        track = config["train"]["track"]
         rows = {}
         for backend in args.backends:
-            table = dict(env_table)
             for seed in args.seeds:
                 results = evaluate(
-                    lambda n, table=table, backend=backend, seed=seed, track=track: make_env(
+                    lambda n, backend=backend, seed=seed, track=track, table=env_table: make_env(
                         backend, track, num_envs=n, seed=seed, config=table),
                     lambda env, run=run: load_policy(str(run), env, warn=lambda m: None),
                     episodes=args.episodes, seed=seed)

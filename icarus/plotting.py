@@ -695,13 +695,12 @@ def plot_sysid(rec, result, guess, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     spec, gyro = result.prediction(rec, guess)
-    spec, gyro = spec[:, None], gyro[:, None]
     t = np.arange(rec.steps) / rec.control_hz
     fig, axes = plt.subplots(6, 1, figsize=(11, 11), sharex=True)
     for i, axis in enumerate("xyz"):
         for row, (measured, fitted, unit, what) in enumerate((
-                (rec.specific_force[1:, i], spec[:, 0, i], "m/s^2", "specific force"),
-                (rec.gyro[1:, i], gyro[:, 0, i], "rad/s", "gyro"))):
+                (rec.specific_force[1:, i], spec[:, i], "m/s^2", "specific force"),
+                (rec.gyro[1:, i], gyro[:, i], "rad/s", "gyro"))):
             ax = axes[2 * i + row]
             ax.plot(t, measured, lw=0.8, label="measured")
             ax.plot(t, fitted, lw=0.8, ls="--", label="fitted model")

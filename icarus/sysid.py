@@ -342,6 +342,14 @@ def predict(rec: Recording, guess: DroneParams, names, thetas: np.ndarray,
     return specific, gyro
 
 
+def _replay(rec: Recording, guess: DroneParams, theta: np.ndarray, rate_delay: int,
+            thrust_delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) specific force and (T, 3) gyro of one fitted vector over ``rec``."""
+    spec, gyro = predict(rec, guess, _parameters(guess), theta[None], np.array([rate_delay]),
+                         np.array([thrust_delay]))
+    return spec[:, 0], gyro[:, 0]
+
+
 @dataclass
 class FitResult:
     drone: DroneParams
@@ -361,10 +369,7 @@ class FitResult:
         is the fit's own (its kept fields and the order of the vector)."""
         if self.theta is None:
             raise ValueError("this FitResult carries no fitted vector (theta); make it with fit")
-        spec, gyro = predict(rec, guess, _parameters(guess), self.theta[None],
-                             np.array([self.rate_delay_steps]),
-                             np.array([self.thrust_delay_steps]))
-        return spec[:, 0], gyro[:, 0]
+        return _replay(rec, guess, self.theta, self.rate_delay_steps, self.thrust_delay_steps)
 
     def report(self) -> dict[str, Any]:
         return {"drone": self.drone.to_dict(), "fitted": self.values, "std": self.std,
@@ -426,7 +431,8 @@ class _Problem:
         theta = np.clip(theta, self.lower, self.upper)
         if self.is_saturation.any():
             sat, scale = np.flatnonzero(self.is_saturation)[0], self.scaling
-            theta[..., sat] = np.clip(theta[..., sat], 1.01 / theta[..., scale], 1.0)
+            theta[..., sat] = np.clip(theta[..., sat], 1.01 / theta[..., scale],
+                                      self.upper[sat])
         return theta
 
     def gauss_newton(self, thetas: np.ndarray, free: list[int], rate_delay: np.ndarray,
@@ -571,10 +577,10 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     # column; it gets no uncertainty of its own instead of taking every other one with it
     cov = sigma2 * np.linalg.pinv(jac.T @ jac)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    spec, gy = predict(rec, guess, names, theta[None], np.array([rate_d]), np.array([thrust_d]))
+    spec, gy = _replay(rec, guess, theta, rate_d, thrust_d)
     valid = rec.valid
-    res_f = spec[valid, 0] - rec.specific_force[1:][valid]
-    res_g = gy[valid, 0] - rec.gyro[1:][valid]
+    res_f = spec[valid] - rec.specific_force[1:][valid]
+    res_g = gy[valid] - rec.gyro[1:][valid]
     rms = {f"specific_force_{a}": float(np.sqrt(np.mean(res_f[:, i] ** 2)))
            for i, a in enumerate("xyz")}
     rms.update({f"gyro_{a}": float(np.sqrt(np.mean(res_g[:, i] ** 2)))
@@ -583,21 +589,23 @@ def fit(rec: Recording, guess: DroneParams, iterations: int = 8,
     values["command_latency"] = rate_d * dt
     values["thrust_latency"] = thrust_d * dt
     stds = {name: float(s) for (name, _, _), s in zip(names, std, strict=True)}
-    # reported as the drone file has them: its thrust range is the saturated one (a * s and
-    # idle / s, their uncertainties from the covariance, correlations included)
+    # reported as the drone file has them (its thrust range is the saturated one, a * s and
+    # idle / s), their uncertainties from the covariance, correlations included
+    drone = _fitted_drone(guess, names, theta, rate_d * dt, thrust_d * dt)
     index = {name: j for j, (name, _, _) in enumerate(names)}
     ia, js, ji = index["thrust_to_weight"], index["thrust_saturation"], \
         index["idle_thrust_fraction"]
     a, sat, idle = theta[ia], theta[js], theta[ji]
-    values["thrust_to_weight"], values["idle_thrust_fraction"] = a * sat, idle / sat
+    values["thrust_to_weight"] = drone.thrust_to_weight
+    values["idle_thrust_fraction"] = drone.idle_thrust_fraction
     stds["thrust_to_weight"] = float(np.sqrt(max(
         sat ** 2 * cov[ia, ia] + a ** 2 * cov[js, js] + 2 * a * sat * cov[ia, js], 0.0)))
     stds["idle_thrust_fraction"] = float(np.sqrt(max(
         cov[ji, ji] / sat ** 2 + idle ** 2 * cov[js, js] / sat ** 4
         - 2 * idle * cov[ji, js] / sat ** 3, 0.0)))
     stds["command_latency"] = stds["thrust_latency"] = dt / 2  # the grid's resolution
-    return FitResult(_fitted_drone(guess, names, theta, rate_d * dt, thrust_d * dt), values,
-                     stds, rms, used, time.perf_counter() - t0, rate_d, thrust_d, theta.copy())
+    return FitResult(drone, values, stds, rms, used, time.perf_counter() - t0, rate_d,
+                     thrust_d, theta.copy())
 
 
 def _fitted_drone(guess: DroneParams, names, theta: np.ndarray, latency: float,
