@@ -44,7 +44,10 @@ from .observation import (
     DEPLOYABLE_GATES,
     DEPLOYABLE_LAYOUT,
     LOOKAHEAD_GATES,
+    POSITION_FREE,
+    STATE_OBSERVATIONS,
     build_observation,
+    fill_gate_pose,
     gate_frame_view,
     layout_of,
 )
@@ -97,11 +100,13 @@ class EnvConfig(BaseModel):
     )
     imu_accel_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, m/s^2.")
     imu_gyro_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, rad/s.")
-    observation: Literal["race39", "gate_frame", "deployable"] = Field(
+    observation: Literal["race39", "gate_frame", "gate_pose", "deployable"] = Field(
         "race39",
         description="Observation layout: 'race39' (39-D) has world position, velocity and "
         "yaw; 'gate_frame' the same slots in a frame on the last passed gate (or the start "
         "pose): no absolute position or heading, altitude kept (the ground is an obstacle); "
+        "'gate_pose' the gate frame with the gates' passage directions and openings in the "
+        "slots that repeated the velocity; "
         "'deployable' (62-D) what a pilot without pose gets: IMU, last action, race status "
         "and the camera's gate corners ([env.camera]). See docs/observation.md.",
     )
@@ -728,14 +733,15 @@ class DroneRacingEnv(VectorEnv):
         return np.arccos(np.clip(cos, -1.0, 1.0))
 
     def state_observation(self, kind: str = "gate_frame") -> np.ndarray:
-        """(N, 39) the ``race39`` or ``gate_frame`` observation of the true state (no sensor
+        """(N, 39) the ``race39``, ``gate_frame`` or ``gate_pose`` observation of the true
+        state (no sensor
         noise), whatever this env's own observation is: what a privileged critic or a
         state-based teacher (distillation, ``icarus.training.distill``) reads. No side
         effects on the env."""
-        if kind not in ("race39", "gate_frame"):
+        if kind not in STATE_OBSERVATIONS:
             raise IcarusUserError(
-                f"state observation {kind!r}: use 'race39' or 'gate_frame' (a 39-D "
-                "observation of the true state)")
+                f"state observation {kind!r}: use one of {', '.join(STATE_OBSERVATIONS)} (a "
+                "39-D observation of the true state)")
         s = self._state
         out = np.empty((self.num_envs, 39), dtype=np.float32)
         return self._fill_state_observation(
@@ -744,16 +750,17 @@ class DroneRacingEnv(VectorEnv):
 
     def _fill_state_observation(self, out, kind, s, rows, rotmat, rpy, specific_force, gyro,
                                 course_index, steps) -> np.ndarray:
-        """Fill ``out`` with the 39-D ``race39`` / ``gate_frame`` observation of the envs
+        """Fill ``out`` with the 39-D ``race39`` / ``gate_frame`` / ``gate_pose`` observation
+        of the envs
         ``rows`` (state ``s`` of those rows, IMU readings as given) and return it."""
         ta = self.track_batch
         ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
                                 LOOKAHEAD_GATES)
         position, velocity = s.position, s.velocity
-        if kind == "gate_frame":
+        if kind in POSITION_FREE:
             position, velocity, rpy = gate_frame_view(position, velocity, rpy,
                                                       *self._frames(rows, course_index))
-        return build_observation(
+        build_observation(
             out, position=position, velocity=velocity, rotmat=rotmat, rpy=rpy,
             angular_velocity=s.angular_velocity, specific_force_body=specific_force,
             gyro_body=gyro,
@@ -763,6 +770,10 @@ class DroneRacingEnv(VectorEnv):
             time_fraction=np.minimum(steps / self.max_steps, 1.0),
             target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
         )
+        if kind == "gate_pose":
+            fill_gate_pose(out, rotmat, ta.normals[rows[:, None], ahead],
+                           2.0 * ta.half_size[rows[:, None], ahead])
+        return out
 
     def privileged_observation(self) -> np.ndarray:
         """(N, 39 + D) what a critic may see that a pilot may not: the gate-frame 39-D

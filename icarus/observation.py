@@ -98,6 +98,44 @@ def build_observation(
     return out
 
 
+# --- gate_pose: the gate-frame view plus where each gate ahead faces and how large it is ----
+
+#: ``gate_pose`` keeps the 39-D size and the first 18 slots and the three gate positions of
+#: ``gate_frame``; the slots that repeated the drone's velocity (``gate{k}_rel_velocity``,
+#: the same vector three times) carry the target gate's and the next gate's passage
+#: direction and the three gates' openings instead: with centres alone a pilot cannot tell
+#: a leaning gate, the side a split-S gate is passed from, or a 0.8 m opening from a 1.5 m.
+GATE_POSE_LAYOUT: dict[str, slice] = {
+    **{k: v for k, v in OBS_LAYOUT.items() if not k.endswith("_rel_velocity")},
+    "gate0_normal": slice(21, 24),  # body frame, unit: the target gate's passage direction
+    "gate1_normal": slice(27, 30),  # body frame, unit: the next gate's
+    "gate_openings": slice(33, 36),  # inner opening (side) of gates 0, 1, 2 ahead, m
+}
+
+GATE_POSE_DESCRIPTION: dict[str, str] = {
+    **{k: v for k, v in OBS_DESCRIPTION.items() if not k.endswith("_rel_velocity")},
+    "position": "position in the frame of the last passed gate (x, y), altitude (z), m",
+    "velocity": "linear velocity in the frame of the last passed gate (m/s)",
+    "rpy": "roll, pitch, and yaw relative to the last passed gate's heading (rad)",
+    "gate0_normal": "target gate's passage direction, body frame (unit)",
+    "gate1_normal": "next gate's passage direction, body frame (unit)",
+    "gate_openings": "inner opening of gates 0, 1, 2 ahead (m)",
+}
+
+
+def fill_gate_pose(out: np.ndarray, rotmat: np.ndarray, normals: np.ndarray,
+                   openings: np.ndarray) -> np.ndarray:
+    """Overwrite the ``gate_pose`` slots of a filled gate-frame observation ``out`` (N, 39):
+    ``normals`` (N, 3, 3) the passage directions of the three gates ahead (world frame; the
+    first two are written, in the body frame), ``openings`` (N, 3) their inner openings, m."""
+    L = GATE_POSE_LAYOUT
+    body = world_to_body(rotmat, normals[:, :2])
+    out[:, L["gate0_normal"]] = body[:, 0]
+    out[:, L["gate1_normal"]] = body[:, 1]
+    out[:, L["gate_openings"]] = openings
+    return out
+
+
 def gate_frame_view(
     position: np.ndarray, velocity: np.ndarray, rpy: np.ndarray, origin: np.ndarray,
     heading: np.ndarray,
@@ -159,7 +197,12 @@ DEPLOYABLE_DESCRIPTION: dict[str, str] = {
 
 #: Observation layouts by name (``[env] observation``); race39 and gate_frame share one.
 LAYOUTS: dict[str, dict[str, slice]] = {"race39": OBS_LAYOUT, "gate_frame": OBS_LAYOUT,
+                                        "gate_pose": GATE_POSE_LAYOUT,
                                         "deployable": DEPLOYABLE_LAYOUT}
+#: The 39-D observations of the true state (what a privileged critic or a teacher reads).
+STATE_OBSERVATIONS = ("race39", "gate_frame", "gate_pose")
+#: Those of them that carry no absolute position or heading.
+POSITION_FREE = ("gate_frame", "gate_pose")
 
 
 def layout_of(observation: str) -> tuple[dict[str, slice], int]:

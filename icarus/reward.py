@@ -29,6 +29,11 @@ Components (sign included in the component, weights are >= 0):
   perception-aware reward). A cost, not a bonus: a bonus per second in view pays for
   loitering before a gate (measured: a teacher with a bonus of 12 per second kept the gate
   in view and passed 1.5 gates per episode). Off by default (weight 0).
+- ``overspeed``: ``-w * max(0, |v| - speed_limit) * dt`` while flying, a cost per (m/s above
+  the limit) x s. Progress pays ``progress`` per metre, so above the limit a weight over
+  ``progress`` makes each m/s more cost more than it earns: the pilot's cruise speed becomes
+  a setting (a generalist that must finish unseen courses flies where it can still turn)
+  instead of whatever the discount and the time cost buy. Off by default (weight 0).
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ COMPONENTS = (
     "completion",
     "alive",
     "perception",
+    "overspeed",
 )
 
 
@@ -76,6 +82,12 @@ class RewardConfig(BaseModel):
     perception_angle_deg: float = Field(
         30.0, gt=0, le=180, allow_inf_nan=False,
         description="The perception reward's angular scale, deg (e^-1 of it at this angle).")
+    overspeed: float = Field(
+        0.0, ge=0, allow_inf_nan=False,
+        description="Per (m/s above speed_limit) x s while flying (0: off).")
+    speed_limit: float = Field(
+        10.0, gt=0, allow_inf_nan=False,
+        description="The overspeed cost's limit, m/s (speed, not a velocity component).")
     progress_mode: Literal["distance"] = Field(
         "distance",
         description="'distance': phi = -|p - gate|, the progress potential (the only mode).",
@@ -184,6 +196,9 @@ class RewardShaper:
             "perception": (np.zeros(self.num_envs) if w.perception == 0 or view_angle is None
                            else -w.perception * dt * flying * (1.0 - np.exp(
                                -(view_angle / np.radians(w.perception_angle_deg)) ** 4))),
+            "overspeed": (np.zeros(self.num_envs) if w.overspeed == 0
+                          else -w.overspeed * dt * flying * np.maximum(
+                              np.linalg.norm(velocity, axis=1) - w.speed_limit, 0.0)),
         }
         total = np.sum(list(components.values()), axis=0)
         if w.normalize:

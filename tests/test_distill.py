@@ -54,7 +54,7 @@ def test_the_teachers_state_observation_is_the_race39_and_gate_frame_observation
         np.testing.assert_allclose(dep.state_observation("gate_frame"), obs_gate, atol=1e-5)
         np.testing.assert_array_equal(dep.privileged_observation()[:, :39],
                                       dep.state_observation("gate_frame"))
-    with pytest.raises(IcarusUserError, match="'race39' or 'gate_frame'"):
+    with pytest.raises(IcarusUserError, match="race39, gate_frame, gate_pose"):
         dep.state_observation("deployable")
 
 

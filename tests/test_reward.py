@@ -160,3 +160,34 @@ def test_the_perception_reward_pays_for_the_target_gate_near_the_camera_axis():
     plain = icarus.make_env("mujoco", track(0.0), **kw)
     plain.reset(seed=0)
     assert not plain.step(hover)[4]["reward_components"]["perception"].any()
+
+
+def test_the_overspeed_cost_charges_each_m_s_above_the_limit_while_flying():
+    n = 4
+    inputs = random_inputs(np.random.default_rng(1), n)
+    inputs["velocity"] = np.array([[3.0, 4.0, 0.0], [0.0, 0.0, 12.0], [6.0, 8.0, 0.0],
+                                   [0.0, 9.0, 0.0]])  # speeds 5, 12, 10, 9 m/s
+    inputs["crashed"] = np.array([False, False, False, True])
+    off = RewardShaper(RewardConfig(), n).compute(**inputs)[1]["overspeed"]
+    assert not off.any()  # off by default
+    got = RewardShaper(RewardConfig(overspeed=3.0, speed_limit=8.0), n).compute(
+        **inputs)[1]["overspeed"]
+    # below the limit nothing; above it 3 per m/s over per second; a crashed drone nothing
+    np.testing.assert_allclose(got, [0.0, -3.0 * 4.0 * 0.02, -3.0 * 2.0 * 0.02, 0.0])
+
+
+def test_the_overspeed_cost_reaches_the_env_and_stays_off_a_slow_flight():
+    kw = dict(num_envs=2, seed=0, start_position_noise=0.0, start_yaw_noise=0.0)
+    slow = icarus.make_env("mujoco", "straight-3", reward={"overspeed": 1.0}, **kw)
+    tight = icarus.make_env("mujoco", "straight-3",
+                            reward={"overspeed": 1.0, "speed_limit": 0.5}, **kw)
+    for env in (slow, tight):
+        obs, _ = env.reset(seed=0)
+    pilot = ScriptedPilot(slow.drone)
+    costs = {"slow": 0.0, "tight": 0.0}
+    for _ in range(100):
+        action = pilot(obs)
+        costs["slow"] += slow.step(action)[4]["reward_components"]["overspeed"].sum()
+        obs, _, _, _, info = tight.step(action)
+        costs["tight"] += info["reward_components"]["overspeed"].sum()
+    assert costs["slow"] == 0.0 and costs["tight"] < -0.5

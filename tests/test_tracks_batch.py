@@ -8,8 +8,9 @@ import pytest
 
 import icarus
 from icarus.errors import IcarusUserError
-from icarus.observation import OBS_LAYOUT
+from icarus.observation import GATE_POSE_LAYOUT, OBS_LAYOUT
 from icarus.race import gate_events, lookahead_gates, plane_crossings
+from icarus.state import quat_to_rotmat
 from icarus.tracks import Gate, Track, TrackBatch, get_track, load_track_file
 from icarus.tracks.generator import generate
 from icarus.tracks.source import GeneratedTracks, TrackList
@@ -181,9 +182,11 @@ def test_hover_and_race_tracks_do_not_share_an_env():
         icarus.make_env("mujoco", ["hover", "straight-3"], num_envs=2)
 
 
-def test_gate_frame_observation_is_the_same_for_a_moved_and_turned_world():
+@pytest.mark.parametrize("observation", ["gate_frame", "gate_pose"])
+def test_gate_frame_observation_is_the_same_for_a_moved_and_turned_world(observation):
     """The same flight over a track and over that track moved 20 m and turned 90 degrees:
-    the gate-frame observation agrees to float precision at every step; race39 does not."""
+    the position-free observations agree to float precision at every step; race39 does
+    not."""
     track = generate(seed=5)[0]
     moved = track.transformed((20.0, -15.0, 0.0), math.pi / 2)
 
@@ -201,8 +204,8 @@ def test_gate_frame_observation_is_the_same_for_a_moved_and_turned_world():
                 break
         return np.concatenate(out), passed
 
-    a, passed = flight(track, "gate_frame")
-    b, _ = flight(moved, "gate_frame")
+    a, passed = flight(track, observation)
+    b, _ = flight(moved, observation)
     assert passed >= 2  # the flight crossed gates, so the frame moved from gate to gate
     assert a.shape == b.shape and np.abs(a - b).max() < 1e-4
     world_a, _ = flight(track, "race39")
@@ -221,3 +224,45 @@ def test_gate_frame_slots_read_relative_to_the_last_gate():
     assert np.allclose(obs[0, L["position"]], [0.0, 0.0, 1.5], atol=1e-6)
     assert abs(obs[0, L["rpy"]][2]) < 1e-6
     assert np.allclose(obs[0, L["gate0_rel_position"]], [5.0, 0.0, 0.0], atol=1e-5)
+
+
+def test_gate_pose_carries_the_gates_passage_directions_and_openings():
+    """Along a scripted flight over a generated track with leaning gates of several sizes,
+    ``gate_pose`` holds the target and next gates' normals in the body frame and the three
+    gates' openings, and every other slot is the gate-frame observation's."""
+    track = generate(seed=5)[0]
+    assert len({g.size for g in track.gates}) > 1
+    kw = dict(num_envs=1, seed=0, start_position_noise=0.0, start_yaw_noise=0.0,
+              episode_time=30)
+    pose = icarus.make_env("mujoco", track, observation="gate_pose", **kw)
+    frame = icarus.make_env("mujoco", track, observation="gate_frame", **kw)
+    pilot = ScriptedPilot(pose.drone)
+    obs, _ = pose.reset(seed=0)
+    ref, _ = frame.reset(seed=0)
+    L, ta = GATE_POSE_LAYOUT, pose.track_batch
+    normals = np.array([g.normal for g in track.gates])
+    openings = np.array([g.size for g in track.gates])
+    same = np.ones(39, dtype=bool)
+    for name in ("gate0_normal", "gate1_normal", "gate_openings"):
+        same[L[name]] = False
+    passed, targets = 0, set()
+    for _ in range(400):
+        target = int(pose._course_index[0] % track.num_gates)
+        ahead = lookahead_gates(pose._course_index, ta.course_length, ta.num_gates, 3)[0]
+        targets.add(target)
+        rot = quat_to_rotmat(pose._state.quaternion)[0]
+        np.testing.assert_allclose(obs[0, L["gate0_normal"]], rot.T @ normals[target],
+                                   atol=1e-5)
+        np.testing.assert_allclose(obs[0, L["gate1_normal"]], rot.T @ normals[ahead[1]],
+                                   atol=1e-5)
+        np.testing.assert_allclose(obs[0, L["gate_openings"]], openings[ahead], atol=1e-6)
+        np.testing.assert_allclose(obs[0, same], ref[0, same], atol=1e-5)
+        action = pilot(obs)
+        obs, _, term, trunc, info = pose.step(action)
+        ref = frame.step(action)[0]
+        passed += int(info["passed_gate"][0])
+        if (term | trunc)[0]:
+            break
+    assert passed >= 2 and len(targets) >= 3
+    tilted = [abs(n[2]) > 0.05 for n in normals]
+    assert any(tilted)  # a pitched gate: its normal is not level, which the slots show

@@ -122,7 +122,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
         raise IcarusUserError(
             f"policy {policy} flies the deployable observation (camera gate corners); "
             "ICARUS has no gate detector for the simulator's JPEG frames yet, so `icarus fly` "
-            "flies pilots of the race39 or gate_frame observation (docs/competition.md)")
+            "flies pilots of the race39, gate_frame or gate_pose observation (docs/competition.md)")
     track_obj = get_track(track or home_track(policy) or "straight-3")
     if drone is not None:
         settings["drone"] = drone

@@ -3,8 +3,8 @@ observation, such as the deployable one (IMU and camera gate corners, no pose).
 
 ``[train] method = "dagger"`` with ``[distill] teacher = NAME`` (a shipped pilot or a pilot
 file). The teacher reads its own 39-D observation of the true state
-(``DroneRacingEnv.state_observation``: ``race39`` or ``gate_frame``, as its file says); the
-student reads the env's observation. Each iteration (Ross et al. 2011, DAgger):
+(``DroneRacingEnv.state_observation``: ``race39``, ``gate_frame`` or ``gate_pose``, as its
+file says); the student reads the env's observation. Each iteration (Ross et al. 2011, DAgger):
 
 1. fly ``rollout_steps`` control steps in all ``num_envs`` envs; in each env at each step the
    teacher acts with probability ``beta`` and the student otherwise (the student's mean
@@ -47,12 +47,13 @@ import numpy as np
 
 from ..config import GENERATED, RunConfig
 from ..errors import IcarusUserError
+from ..observation import STATE_OBSERVATIONS
 from .checkpoints import CHECKPOINT_PREFIX, _fsync_folder, pilot_meta
 from .csvlog import merge_csv
 from .resume import prepare_out_dir
 from .signals import Terminated, TrainingInterrupted, raise_terminated, signal_handlers
 
-TEACHER_OBSERVATIONS = ("race39", "gate_frame")
+TEACHER_OBSERVATIONS = STATE_OBSERVATIONS
 
 
 @dataclass
