@@ -105,8 +105,8 @@ class EnvConfig(BaseModel):
         description="Observation layout: 'race39' (39-D) has world position, velocity and "
         "yaw; 'gate_frame' the same slots in a frame on the last passed gate (or the start "
         "pose): no absolute position or heading, altitude kept (the ground is an obstacle); "
-        "'gate_pose' the gate frame with the gates' passage directions and openings in the "
-        "slots that repeated the velocity; "
+        "'gate_pose' the gate frame with the next two gates' passage directions scaled to "
+        "their openings in two slots that repeated the velocity; "
         "'deployable' (62-D) what a pilot without pose gets: IMU, last action, race status "
         "and the camera's gate corners ([env.camera]). See docs/observation.md.",
     )
@@ -771,8 +771,8 @@ class DroneRacingEnv(VectorEnv):
             target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
         )
         if kind == "gate_pose":
-            fill_gate_pose(out, rotmat, ta.normals[rows[:, None], ahead],
-                           2.0 * ta.half_size[rows[:, None], ahead])
+            fill_gate_pose(out, rotmat, ta.normals[rows[:, None], ahead[:, :2]],
+                           2.0 * ta.half_size[rows[:, None], ahead[:, :2]])
         return out
 
     def privileged_observation(self) -> np.ndarray:

@@ -98,41 +98,44 @@ def build_observation(
     return out
 
 
-# --- gate_pose: the gate-frame view plus where each gate ahead faces and how large it is ----
+# --- gate_pose: the gate-frame view plus where the gates ahead face and how large they are --
 
-#: ``gate_pose`` keeps the 39-D size and the first 18 slots and the three gate positions of
-#: ``gate_frame``; the slots that repeated the drone's velocity (``gate{k}_rel_velocity``,
-#: the same vector three times) carry the target gate's and the next gate's passage
-#: direction and the three gates' openings instead: with centres alone a pilot cannot tell
-#: a leaning gate, the side a split-S gate is passed from, or a 0.8 m opening from a 1.5 m.
+#: ``gate_pose`` keeps the 39-D size and every slot of ``gate_frame`` but two that repeat
+#: the drone's velocity: ``gate1_rel_velocity`` and ``gate2_rel_velocity`` (the same vector
+#: as ``gate0_rel_velocity``, which stays: the body-frame velocity) carry the target gate's
+#: and the next gate's passage direction in the body frame, scaled to the gate's inner
+#: opening in metres. With centres alone a pitched gate, the side a split-S gate is passed
+#: from and a 0.8 m opening look like any other gate. (A first layout that gave up the
+#: body-frame velocity as well trained far worse: docs/results.md, "The generalist".)
 GATE_POSE_LAYOUT: dict[str, slice] = {
-    **{k: v for k, v in OBS_LAYOUT.items() if not k.endswith("_rel_velocity")},
-    "gate0_normal": slice(21, 24),  # body frame, unit: the target gate's passage direction
-    "gate1_normal": slice(27, 30),  # body frame, unit: the next gate's
-    "gate_openings": slice(33, 36),  # inner opening (side) of gates 0, 1, 2 ahead, m
+    **{k: v for k, v in OBS_LAYOUT.items()
+       if k not in ("gate1_rel_velocity", "gate2_rel_velocity")},
+    "gate0_passage": slice(27, 30),  # body frame: unit passage direction x opening, m
+    "gate1_passage": slice(33, 36),  # the same for the gate after the target
 }
 
 GATE_POSE_DESCRIPTION: dict[str, str] = {
-    **{k: v for k, v in OBS_DESCRIPTION.items() if not k.endswith("_rel_velocity")},
+    **{k: v for k, v in OBS_DESCRIPTION.items()
+       if k not in ("gate1_rel_velocity", "gate2_rel_velocity")},
     "position": "position in the frame of the last passed gate (x, y), altitude (z), m",
     "velocity": "linear velocity in the frame of the last passed gate (m/s)",
     "rpy": "roll, pitch, and yaw relative to the last passed gate's heading (rad)",
-    "gate0_normal": "target gate's passage direction, body frame (unit)",
-    "gate1_normal": "next gate's passage direction, body frame (unit)",
-    "gate_openings": "inner opening of gates 0, 1, 2 ahead (m)",
+    "gate0_rel_velocity": "the drone's velocity negated, body frame (m/s)",
+    "gate0_passage": "target gate's passage direction, body frame, its length the gate's "
+                     "inner opening (m)",
+    "gate1_passage": "the same for the next gate",
 }
 
 
 def fill_gate_pose(out: np.ndarray, rotmat: np.ndarray, normals: np.ndarray,
                    openings: np.ndarray) -> np.ndarray:
     """Overwrite the ``gate_pose`` slots of a filled gate-frame observation ``out`` (N, 39):
-    ``normals`` (N, 3, 3) the passage directions of the three gates ahead (world frame; the
-    first two are written, in the body frame), ``openings`` (N, 3) their inner openings, m."""
+    ``normals`` (N, 2, 3) the unit passage directions (world frame) of the target gate and
+    the next, ``openings`` (N, 2) their inner openings, m."""
     L = GATE_POSE_LAYOUT
-    body = world_to_body(rotmat, normals[:, :2])
-    out[:, L["gate0_normal"]] = body[:, 0]
-    out[:, L["gate1_normal"]] = body[:, 1]
-    out[:, L["gate_openings"]] = openings
+    body = world_to_body(rotmat, normals) * openings[:, :, None]
+    out[:, L["gate0_passage"]] = body[:, 0]
+    out[:, L["gate1_passage"]] = body[:, 1]
     return out
 
 

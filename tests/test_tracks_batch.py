@@ -227,11 +227,13 @@ def test_gate_frame_slots_read_relative_to_the_last_gate():
 
 
 def test_gate_pose_carries_the_gates_passage_directions_and_openings():
-    """Along a scripted flight over a generated track with leaning gates of several sizes,
-    ``gate_pose`` holds the target and next gates' normals in the body frame and the three
-    gates' openings, and every other slot is the gate-frame observation's."""
+    """Along a scripted flight over a generated track with pitched gates of several sizes,
+    ``gate_pose`` holds the target and next gates' normals in the body frame, scaled to
+    their openings, and every other slot is the gate-frame observation's (the body-frame
+    velocity included)."""
     track = generate(seed=5)[0]
     assert len({g.size for g in track.gates}) > 1
+    assert any(abs(g.normal[2]) > 0.05 for g in track.gates)  # a pitched gate
     kw = dict(num_envs=1, seed=0, start_position_noise=0.0, start_yaw_noise=0.0,
               episode_time=30)
     pose = icarus.make_env("mujoco", track, observation="gate_pose", **kw)
@@ -240,22 +242,20 @@ def test_gate_pose_carries_the_gates_passage_directions_and_openings():
     obs, _ = pose.reset(seed=0)
     ref, _ = frame.reset(seed=0)
     L, ta = GATE_POSE_LAYOUT, pose.track_batch
-    normals = np.array([g.normal for g in track.gates])
-    openings = np.array([g.size for g in track.gates])
+    axes = np.array([g.normal * g.size for g in track.gates])
     same = np.ones(39, dtype=bool)
-    for name in ("gate0_normal", "gate1_normal", "gate_openings"):
+    for name in ("gate0_passage", "gate1_passage"):
         same[L[name]] = False
+    assert same[L["gate0_rel_velocity"]].all()
     passed, targets = 0, set()
     for _ in range(400):
-        target = int(pose._course_index[0] % track.num_gates)
         ahead = lookahead_gates(pose._course_index, ta.course_length, ta.num_gates, 3)[0]
-        targets.add(target)
+        targets.add(int(ahead[0]))
         rot = quat_to_rotmat(pose._state.quaternion)[0]
-        np.testing.assert_allclose(obs[0, L["gate0_normal"]], rot.T @ normals[target],
+        np.testing.assert_allclose(obs[0, L["gate0_passage"]], rot.T @ axes[ahead[0]],
                                    atol=1e-5)
-        np.testing.assert_allclose(obs[0, L["gate1_normal"]], rot.T @ normals[ahead[1]],
+        np.testing.assert_allclose(obs[0, L["gate1_passage"]], rot.T @ axes[ahead[1]],
                                    atol=1e-5)
-        np.testing.assert_allclose(obs[0, L["gate_openings"]], openings[ahead], atol=1e-6)
         np.testing.assert_allclose(obs[0, same], ref[0, same], atol=1e-5)
         action = pilot(obs)
         obs, _, term, trunc, info = pose.step(action)
@@ -264,5 +264,3 @@ def test_gate_pose_carries_the_gates_passage_directions_and_openings():
         if (term | trunc)[0]:
             break
     assert passed >= 2 and len(targets) >= 3
-    tilted = [abs(n[2]) > 0.05 for n in normals]
-    assert any(tilted)  # a pitched gate: its normal is not level, which the slots show
