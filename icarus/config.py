@@ -68,6 +68,13 @@ class TrainConfig(BaseModel):
     log_std_init: float = Field(
         -0.5, ge=-5, le=2, description="Initial log std of the Gaussian policy."
     )
+    action_bound_cost: float = Field(
+        0.0, ge=0, allow_inf_nan=False,
+        description="Reward cost per step of c * sum(max(0, |a| - 1)^2) over the policy's "
+        "raw (unclipped) actions; the env flies them clipped to [-1, 1]. A Gaussian mean "
+        "past the bound gets no learning signal from clipped samples (all alike), so a "
+        "saturated pilot cannot learn to ease off; this cost pulls the mean back (0: off).",
+    )
     net_arch: list[int] = Field(
         default_factory=lambda: [256, 256],
         min_length=1, max_length=8, description="Hidden layer sizes of policy and value MLPs.",

@@ -97,7 +97,8 @@ class SB3Pilot:
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         actions, _ = self.model.predict(self.normalize(obs), deterministic=True)
-        return np.asarray(actions, dtype=np.float32)
+        # a run with an action-bound cost acts in a wider box; the env's actions are [-1, 1]
+        return np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
 
 
 class NumpyPilot:

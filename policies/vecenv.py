@@ -29,15 +29,34 @@ from icarus.reward import COMPONENTS
 from icarus.tracks import Track
 
 
+#: Raw actions an adapter with an action-bound cost takes (SB3 clips samples to its space).
+RAW_ACTION_BOUND = 10.0
+#: The name under which the action-bound cost is logged (``reward/action_bound``).
+ACTION_BOUND = "action_bound"
+
+
+def bound_actions(raw: np.ndarray, cost: float) -> tuple[np.ndarray, np.ndarray]:
+    """(actions clipped to [-1, 1], (N,) reward ``-cost * sum(max(0, |raw| - 1)^2)``)."""
+    raw = np.asarray(raw, dtype=np.float64)
+    excess = np.maximum(np.abs(raw) - 1.0, 0.0)
+    return np.clip(raw, -1.0, 1.0).astype(np.float32), -cost * np.sum(excess**2, axis=1)
+
+
 class RaceVecEnv(VecEnv):
     """SB3 ``VecEnv`` over one batched ``DroneRacingEnv`` (all drones step together)."""
 
-    def __init__(self, env: DroneRacingEnv, privileged: bool = False):
+    def __init__(self, env: DroneRacingEnv, privileged: bool = False,
+                 action_bound_cost: float = 0.0):
         """``privileged``: each observation row is the env's observation followed by its
         ``privileged_observation`` (an asymmetric critic reads both, the actor only the
-        first ``env.obs_dim`` values)."""
+        first ``env.obs_dim`` values). ``action_bound_cost`` > 0: the adapter takes raw
+        actions in [-RAW_ACTION_BOUND, RAW_ACTION_BOUND] (so SB3 passes the policy's
+        samples through instead of clipping them to [-1, 1]), flies them clipped to the
+        env's [-1, 1] and adds ``-c * sum(max(0, |a| - 1)^2)`` to the reward, logged as the
+        ``action_bound`` component (``[train] action_bound_cost``)."""
         self.env = env
         self.privileged = privileged
+        self.action_bound_cost = float(action_bound_cost)
         env.emit_privileged = privileged
         self._actions: np.ndarray | None = None
         n = env.num_envs
@@ -51,7 +70,14 @@ class RaceVecEnv(VecEnv):
 
             space = gym.spaces.Box(-np.inf, np.inf, (env.obs_dim + env.privileged_dim,),
                                    np.float32)
-        super().__init__(n, space, env.single_action_space)
+        action_space = env.single_action_space
+        if self.action_bound_cost > 0:
+            import gymnasium as gym
+
+            action_space = gym.spaces.Box(-RAW_ACTION_BOUND, RAW_ACTION_BOUND,
+                                          action_space.shape, np.float32)
+            self._components[ACTION_BOUND] = np.zeros(n)
+        super().__init__(n, space, action_space)
 
     def _with_privileged(self, obs: np.ndarray, privileged: np.ndarray | None = None):
         if not self.privileged:
@@ -90,7 +116,14 @@ class RaceVecEnv(VecEnv):
         self._actions = np.asarray(actions)
 
     def step_wait(self):
-        obs, reward, terminated, truncated, info = self.env.step(self._actions)
+        actions, bound_cost = self._actions, None
+        if self.action_bound_cost > 0:
+            actions, bound_cost = bound_actions(actions, self.action_bound_cost)
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        if bound_cost is not None:
+            reward = reward + bound_cost
+            info["reward_components"] = {**info["reward_components"],
+                                         ACTION_BOUND: bound_cost}
         dones = terminated | truncated
         obs = self._with_privileged(obs)
         final = (self._with_privileged(info["final_obs"], info.get("final_privileged"))

@@ -58,7 +58,7 @@ class RaceMetricsCallback(BaseCallback):
             if info["speed"] is not None:
                 self.speeds.append(float(info["speed"]))
             for name, value in info["reward_components"].items():
-                self.components[name] += value
+                self.components[name] = self.components.get(name, 0.0) + value
             for name, value in info.get("randomization", {}).items():
                 self.draws.setdefault(name, []).extend(value)
         return True

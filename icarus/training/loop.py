@@ -31,7 +31,8 @@ def _make_venv(config: RunConfig, track: str):
     t = config.train
     env = make_env(t.backend, config.track_source(track), num_envs=t.num_envs, seed=t.seed,
                    config=config.env)
-    return RaceVecEnv(env, privileged=t.critic == "privileged")
+    return RaceVecEnv(env, privileged=t.critic == "privileged",
+                      action_bound_cost=t.action_bound_cost)
 
 
 def _check_recipe(config: RunConfig, track: str) -> None:
@@ -87,7 +88,9 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
 
     venv = _make_venv(config, track)
     if checkpoint is not None and (checkpoint / "vecnormalize.pkl").is_file():
+        action_space = venv.action_space
         venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
+        venv.action_space = action_space  # the pickle keeps the space it was saved with
         venv.training = True
     elif t.normalize_obs or t.normalize_reward:
         venv = VecNormalize(venv, norm_obs=t.normalize_obs, norm_reward=t.normalize_reward,
@@ -95,7 +98,10 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     run.venv = venv
 
     if checkpoint is not None:
-        model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu")
+        # The action space follows this session's [train] action_bound_cost (raw actions
+        # in a wider box, or [-1, 1]); the network is the same either way.
+        model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu",
+                         custom_objects={"action_space": venv.action_space})
         # load() re-seeds torch and the env with the run's seed; continue with fresh streams
         # instead of replaying the first rollout's noise.
         model.set_random_seed(t.seed + int(model.num_timesteps))

@@ -241,7 +241,7 @@ class _SB3Pilot:
         if hasattr(self.venv, "normalize_obs"):
             obs = self.venv.normalize_obs(obs)
         action, _ = self.model.predict(obs, deterministic=True)
-        return action
+        return np.clip(action, -1.0, 1.0)  # a run with an action-bound cost acts in a wider box
 
 
 def _evaluate(config, pilot_factory, episodes: int, seed: int) -> dict[str, Any]:

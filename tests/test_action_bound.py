@@ -1,0 +1,72 @@
+"""The action-bound cost: raw policy actions past [-1, 1] are flown clipped and charged, so
+a pilot whose Gaussian mean sits past the bound gets a gradient back inside."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tiny import tiny_config
+from typer.testing import CliRunner
+
+from icarus import make_env
+from icarus.cli import app
+from icarus.policies.vecenv import ACTION_BOUND, RAW_ACTION_BOUND, RaceVecEnv, bound_actions
+
+
+def test_bound_actions_clips_and_charges_the_excess_squared():
+    raw = np.array([[0.5, -0.2, 0.0, 1.0], [3.0, -1.5, 0.0, 0.0]])
+    clipped, cost = bound_actions(raw, 0.1)
+    np.testing.assert_allclose(clipped, [[0.5, -0.2, 0.0, 1.0], [1.0, -1.0, 0.0, 0.0]], atol=1e-7)
+    np.testing.assert_allclose(cost, [0.0, -0.1 * (2.0**2 + 0.5**2)])
+
+
+def test_the_adapter_flies_raw_actions_clipped_and_adds_the_cost():
+    kw = dict(num_envs=4, seed=0, episode_time=0.3, start_position_noise=0.0,
+              start_yaw_noise=0.0)
+    bounded = RaceVecEnv(make_env("mujoco", "straight-3", **kw), action_bound_cost=0.5)
+    plain = RaceVecEnv(make_env("mujoco", "straight-3", **kw))
+    assert bounded.action_space.high.max() == RAW_ACTION_BOUND  # SB3 passes samples through
+    assert plain.action_space.high.max() == 1.0
+    bounded.reset()
+    plain.reset()
+    raw = np.tile(np.array([2.0, 0.0, -1.5, 0.3], np.float32), (4, 1))
+    returns, ends = np.zeros(4), 0
+    for _ in range(20):
+        obs_b, rew_b, done_b, infos = bounded.step(raw)
+        obs_p, rew_p, _, _ = plain.step(np.clip(raw, -1, 1))
+        np.testing.assert_allclose(obs_b, obs_p, atol=1e-6)  # the env flew the clipped action
+        np.testing.assert_allclose(rew_b - rew_p, -0.5 * (1.0 + 0.25), atol=1e-9)
+        returns += rew_b
+        for i in np.flatnonzero(done_b):
+            ends += 1
+            parts = infos[i]["reward_components"]
+            assert parts[ACTION_BOUND] < 0
+            assert sum(parts.values()) == pytest.approx(infos[i]["episode"]["r"], abs=1e-6)
+    assert ends > 0
+
+
+def test_a_run_resumes_with_an_action_bound_cost(tmp_path: Path):
+    """A run trained without the cost resumes with it (the model's action box widens, its
+    network is kept) and logs the cost as reward/action_bound."""
+    config = tmp_path / "tiny.toml"
+    config.write_text(tiny_config(keep_checkpoints=2, eval_episodes=2))
+    out = tmp_path / "run"
+    runner = CliRunner()
+    result = runner.invoke(app, ["train", "--steps", "1024", "--out", str(out), "--config",
+                                 str(config), "--quiet"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    overlay = tmp_path / "bounded.toml"
+    overlay.write_text("[train]\naction_bound_cost = 0.1\n")
+    result = runner.invoke(app, ["train", "--resume", str(out), "--config", str(overlay),
+                                 "--steps", "2048", "--quiet"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    from stable_baselines3 import PPO
+
+    model = PPO.load(str(out / "final" / "model.zip"), device="cpu")
+    assert model.action_space.high.max() == RAW_ACTION_BOUND
+    rows = list(csv.DictReader((out / "tb" / "progress.csv").open()))
+    logged = [float(r["reward/action_bound"]) for r in rows if r.get("reward/action_bound")]
+    assert logged and min(logged) < 0
