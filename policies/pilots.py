@@ -200,7 +200,9 @@ class NumpyPilot:
         observation for a pilot with history)."""
         return self.weights[0].shape[1] // self.history.length, self.weights[-1].shape[0]
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    def raw_action(self, obs: np.ndarray) -> np.ndarray:
+        """The network's mean action before the clip to [-1, 1] (where a mean past the bound
+        shows; ``benchmarks/action_saturation.py``). Advances the history as a call does."""
         x = self.normalize(self.history(obs))
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
@@ -209,4 +211,7 @@ class NumpyPilot:
                 x = self.activation(x)
             if self.gru is not None and i == self.gru_after:
                 x = self._gru(x)
-        return np.clip(x, -1.0, 1.0).astype(np.float32)
+        return x
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip(self.raw_action(obs), -1.0, 1.0).astype(np.float32)
