@@ -70,3 +70,23 @@ def test_a_run_resumes_with_an_action_bound_cost(tmp_path: Path):
     rows = list(csv.DictReader((out / "tb" / "progress.csv").open()))
     logged = [float(r["reward/action_bound"]) for r in rows if r.get("reward/action_bound")]
     assert logged and min(logged) < 0
+
+
+def test_a_pilot_files_raw_action_is_its_action_before_the_clip():
+    from icarus.policies.loader import PILOTS_DIR, SHIPPED_PILOTS
+    from icarus.policies.pilots import NumpyPilot
+    from icarus.tracks.source import GeneratedTracks
+
+    path = PILOTS_DIR / SHIPPED_PILOTS["generalist"]
+    env = make_env("mujoco", GeneratedTracks(seeds=(1_000_000, 1_000_016)), num_envs=16,
+                   seed=0, observation=NumpyPilot(path).meta["observation"], episode_time=60)
+    a, b = NumpyPilot(path), NumpyPilot(path)
+    obs, _ = env.reset(seed=0)
+    past = 0
+    for _ in range(40):
+        raw = a.raw_action(obs)
+        act = b(obs)
+        np.testing.assert_allclose(act, np.clip(raw, -1, 1), atol=1e-6)
+        past += int((np.abs(raw) > 1).sum())
+        obs = env.step(act)[0]
+    assert past > 0  # this pilot's means do leave the box
