@@ -734,10 +734,9 @@ class DroneRacingEnv(VectorEnv):
 
     def state_observation(self, kind: str = "gate_frame") -> np.ndarray:
         """(N, 39) the ``race39``, ``gate_frame`` or ``gate_pose`` observation of the true
-        state (no sensor
-        noise), whatever this env's own observation is: what a privileged critic or a
-        state-based teacher (distillation, ``icarus.training.distill``) reads. No side
-        effects on the env."""
+        state (no sensor noise), whatever this env's own observation is: what a privileged
+        critic or a state-based teacher (distillation, ``icarus.training.distill``) reads.
+        No side effects on the env."""
         if kind not in STATE_OBSERVATIONS:
             raise IcarusUserError(
                 f"state observation {kind!r}: use one of {', '.join(STATE_OBSERVATIONS)} (a "
@@ -751,8 +750,7 @@ class DroneRacingEnv(VectorEnv):
     def _fill_state_observation(self, out, kind, s, rows, rotmat, rpy, specific_force, gyro,
                                 course_index, steps) -> np.ndarray:
         """Fill ``out`` with the 39-D ``race39`` / ``gate_frame`` / ``gate_pose`` observation
-        of the envs
-        ``rows`` (state ``s`` of those rows, IMU readings as given) and return it."""
+        of the envs ``rows`` (state ``s`` of those rows, IMU readings as given); returns it."""
         ta = self.track_batch
         ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
                                 LOOKAHEAD_GATES)

@@ -264,3 +264,13 @@ def test_gate_pose_carries_the_gates_passage_directions_and_openings():
         if (term | trunc)[0]:
             break
     assert passed >= 2 and len(targets) >= 3
+
+
+def test_gate_pose_layout_covers_39_slots_once_and_describes_each():
+    from icarus.observation import GATE_POSE_DESCRIPTION
+
+    covered = np.zeros(39, dtype=int)
+    for part in GATE_POSE_LAYOUT.values():
+        covered[part] += 1
+    assert (covered == 1).all()
+    assert set(GATE_POSE_DESCRIPTION) == set(GATE_POSE_LAYOUT)
