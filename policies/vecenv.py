@@ -28,7 +28,6 @@ from icarus.env import DroneRacingEnv
 from icarus.reward import COMPONENTS
 from icarus.tracks import Track
 
-
 #: Raw actions an adapter with an action-bound cost takes (SB3 clips samples to its space).
 RAW_ACTION_BOUND = 10.0
 #: The name under which the action-bound cost is logged (``reward/action_bound``).
