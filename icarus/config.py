@@ -283,6 +283,11 @@ class RunConfig(BaseModel):
             if self.train.critic == "privileged":
                 raise ValueError("[train] critic = 'privileged' is PPO's asymmetric "
                                  "actor-critic; DAgger has no critic, drop it")
+            if self.train.action_bound_cost > 0:
+                raise ValueError(
+                    f"[train] action_bound_cost = {self.train.action_bound_cost} is a PPO "
+                    "reward cost; DAgger regresses the teacher's actions and has no "
+                    "reward, set it to 0 or drop it")
         return self
 
     def track_source(self, track: str | None = None):

@@ -132,6 +132,8 @@ def test_bad_distillation_recipes_are_one_line_errors(tmp_path):
         load_run_config(bad)
     with pytest.raises(IcarusUserError, match="critic"):
         load_run_config(_recipe(tmp_path, "c.toml", train={"critic": "privileged"}))
+    with pytest.raises(IcarusUserError, match="action_bound_cost = 0.5 is a PPO"):
+        load_run_config(_recipe(tmp_path, "e.toml", train={"action_bound_cost": 0.5}))
     import subprocess
     import sys
 
