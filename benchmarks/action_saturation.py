@@ -40,7 +40,6 @@ def main() -> None:
             raise IcarusUserError(f"--count {args.count} / --steps {args.steps}: give >= 1")
         found = run_env_table(args.policy)
         settings = dict(found[0]) if found else {}
-        settings.pop("randomize", None)
         env = icarus.make_env("mujoco", GeneratedTracks(seeds=(args.seed, args.seed + args.count)),
                               num_envs=args.count, seed=args.seed, random_start_gate=False,
                               **{k: v for k, v in settings.items()
