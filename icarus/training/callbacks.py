@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -26,12 +27,37 @@ class RaceMetricsCallback(BaseCallback):
     add up to the mean episode return); with domain randomization
     ``randomize/<field>/mean``, ``/min`` and ``/max`` over the episodes' draws (per-axis
     fields: over all axes).
+
+    ``recent_success`` and ``recent_gates`` are over the last ``window`` finished episodes,
+    across rollouts: what the progress bar shows. One rollout of long episodes can hold a
+    handful of episodes, and its rate alone jumps by tens of points from one to the next.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, window: int = 500) -> None:
         super().__init__()
+        if window < 1:
+            raise ValueError(f"window = {window}: the recent-episode window needs >= 1 episode")
         self._reset()
         self.last: dict[str, float] = {}
+        self._recent: deque[tuple[bool, int]] = deque(maxlen=window)
+
+    @property
+    def recent_episodes(self) -> int:
+        return len(self._recent)
+
+    @property
+    def recent_success(self) -> float:
+        """Success rate over the last ``window`` episodes (NaN before the first)."""
+        if not self._recent:
+            return float("nan")
+        return sum(s for s, _ in self._recent) / len(self._recent)
+
+    @property
+    def recent_gates(self) -> float:
+        """Mean gates passed over the last ``window`` episodes (NaN before the first)."""
+        if not self._recent:
+            return float("nan")
+        return sum(g for _, g in self._recent) / len(self._recent)
 
     def _reset(self) -> None:
         self.episodes = 0
@@ -55,6 +81,7 @@ class RaceMetricsCallback(BaseCallback):
             self.successes += bool(info["success"])
             self.crashes += info["crash_cause"] != "none"
             self.gates += int(info["gates_passed"])
+            self._recent.append((bool(info["success"]), int(info["gates_passed"])))
             if info["speed"] is not None:
                 self.speeds.append(float(info["speed"]))
             for name, value in info["reward_components"].items():
@@ -129,9 +156,10 @@ class ProgressCallback(BaseCallback):
         parts = []
         if self.curriculum is not None:
             parts.append(f"stage {self.curriculum.stage} {self.curriculum.track}")
-        if "race/success_rate" in self.metrics.last:
-            parts.append(f"success {100 * self.metrics.last['race/success_rate']:.0f}%")
-            parts.append(f"gates {self.metrics.last['race/gates_passed_mean']:.2f}")
+        n = self.metrics.recent_episodes
+        if n:
+            parts.append(f"success {100 * self.metrics.recent_success:.0f}% "
+                         f"gates {self.metrics.recent_gates:.2f} (last {n} episodes)")
         return " ".join(parts) or "-"
 
     def _on_step(self) -> bool:
