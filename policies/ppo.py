@@ -109,6 +109,18 @@ class ScaledSchedule:
         return f"ScaledSchedule({self.initial}, {self.kind!r}, factor={self.factor})"
 
 
+# PPO settings a loaded model takes from this session's [train] table (SB3's load() keeps
+# the saved ones otherwise); the learning rate goes through install_schedule.
+RESUMABLE = ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range",
+             "ent_coef", "vf_coef", "max_grad_norm", "target_kl")
+
+
+def resume_overrides(train: Any) -> dict[str, Any]:
+    """``PPO.load`` custom objects: the ``RESUMABLE`` settings of ``train`` (a resumed run
+    trains with the config it records, not with the first session's values)."""
+    return {name: getattr(train, name) for name in RESUMABLE}
+
+
 def install_schedule(model: Any, initial: float, kind: str, factor: float) -> ScaledSchedule:
     """Make ``model`` use ``ScaledSchedule`` (also after ``PPO.load``, which rebuilds it)."""
     schedule = ScaledSchedule(initial, kind, factor)

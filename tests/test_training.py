@@ -243,3 +243,43 @@ def test_resume_config_merges_nested_tables(short_run: Path, tmp_path: Path) -> 
     extra.write_text("[trian]\nsteps = 5\n")
     with pytest.raises(IcarusUserError, match="unknown table"):
         load_resume_config(run, extra)
+
+
+def test_a_resumed_run_trains_with_its_new_ppo_settings(short_run: Path, tmp_path: Path) -> None:
+    """SB3's load() keeps the saved PPO settings; a resume --config that changes gamma,
+    epochs or the entropy bonus must train with them (the run's config.toml says so)."""
+    import shutil
+
+    from stable_baselines3 import PPO
+
+    run = tmp_path / "run"
+    shutil.copytree(short_run, run)
+    extra = tmp_path / "extra.toml"
+    extra.write_text("[train]\ngamma = 0.995\nn_epochs = 3\nent_coef = 0.01\n"
+                     "clip_range = 0.1\n")
+    _invoke("train", "--resume", str(run), "--config", str(extra), "--steps", "4000",
+            "--quiet")
+    model = PPO.load(str(run / "final" / "model.zip"), device="cpu")
+    assert (model.gamma, model.n_epochs, model.ent_coef) == (0.995, 3, 0.01)
+    assert model.clip_range(1.0) == pytest.approx(0.1)
+    assert load_run_config(run / "config.toml").train.gamma == 0.995
+
+
+def test_a_resume_that_changes_the_network_is_refused(short_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from icarus.training import load_resume_config
+
+    run = tmp_path / "run"
+    shutil.copytree(short_run, run)
+    before = (run / "config.toml").read_text()
+    extra = tmp_path / "extra.toml"
+    extra.write_text("[train]\nnet_arch = [32, 32]\n")
+    result = CliRunner().invoke(app, ["train", "--resume", str(run), "--config", str(extra),
+                                      "--quiet"])
+    assert isinstance(result.exception, IcarusUserError)
+    message = str(result.exception)
+    assert "net_arch = [32, 32]" in message and "[256, 256]" in message and "--out" in message
+    assert (run / "config.toml").read_text() == before  # nothing of the run was touched
+    extra.write_text("[train]\nnet_arch = [256, 256]\n")  # the run's own value: no change
+    assert list(load_resume_config(run, extra).train.net_arch) == [256, 256]

@@ -57,7 +57,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     from stable_baselines3.common.vec_env import VecNormalize
 
     from ..curriculum.callback import CurriculumCallback
-    from ..policies.ppo import build_ppo, install_schedule
+    from ..policies.ppo import build_ppo, install_schedule, resume_overrides
 
     t, cur = config.train, config.curriculum
     if t.torch_threads:
@@ -100,8 +100,10 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     if checkpoint is not None:
         # The action space follows this session's [train] action_bound_cost (raw actions
         # in a wider box, or [-1, 1]); the network is the same either way.
+        # The PPO settings are this session's too (a changed gamma or n_epochs applies).
         model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu",
-                         custom_objects={"action_space": venv.action_space})
+                         custom_objects={"action_space": venv.action_space,
+                                         **resume_overrides(t)})
         # load() re-seeds torch and the env with the run's seed; continue with fresh streams
         # instead of replaying the first rollout's noise.
         model.set_random_seed(t.seed + int(model.num_timesteps))

@@ -36,7 +36,10 @@ def load_resume_config(run_dir: Path, config_file: Path | None,
         )
     base = read_toml(saved, "run config")
     if config_file is not None:
-        _deep_update(base, read_config_tables(config_file))
+        extra = read_config_tables(config_file)
+        _refuse_network_changes(base.get("train", {}), extra.get("train", {}), run_dir,
+                                config_file)
+        _deep_update(base, extra)
     try:
         text = RunConfig.model_validate(base).to_toml()
     except ValidationError as exc:
@@ -48,6 +51,43 @@ def load_resume_config(run_dir: Path, config_file: Path | None,
         return load_run_config(merged, env_flags, **flags)
     finally:
         merged.unlink(missing_ok=True)
+
+
+# [train] settings that shape the network or what it was built for: a checkpoint holds that
+# network, so a resumed run cannot take new values (a new run can).
+FIXED_ON_RESUME = {
+    "method": "the training method",
+    "net_arch": "the network's layer sizes",
+    "activation": "the network's activation",
+    "critic": "the critic's inputs",
+    "precision": "the network's number format",
+    "log_std_init": "the starting exploration std of a new network",
+    "normalize_obs": "the observation normalization the network was trained behind",
+}
+
+
+def _refuse_network_changes(saved: dict[str, Any], extra: dict[str, Any], run_dir: Path,
+                            config_file: Path) -> None:
+    from ..config import TrainConfig
+
+    defaults = TrainConfig()
+    for name, what in FIXED_ON_RESUME.items():
+        if name not in extra:
+            continue
+        before = saved.get(name, getattr(defaults, name))
+        after = extra[name]
+        if isinstance(before, (list, tuple)) and isinstance(after, (list, tuple)):
+            before, after = list(before), list(after)
+        if name == "precision":  # "auto" is whatever this machine resolves it to
+            from ..policies.ppo import resolve_precision
+
+            before, after = resolve_precision(str(before)), resolve_precision(str(after))
+        if before != after:
+            raise IcarusUserError(
+                f"{config_file}: [train] {name} = {after!r}, but the run in {run_dir} was "
+                f"trained with {name} = {before!r} ({what}), which its checkpoint keeps; "
+                f"drop {name} from the config to resume, or start a new run with --out"
+            )
 
 
 def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> None:
