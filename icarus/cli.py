@@ -463,13 +463,15 @@ def eval_cmd(
 
         best["comparison"] = report["optimal"] = optimal_comparison(results, best["meta"])
     if many:
-        from .evaluation import track_analysis
-        from .tracks.generator import track_features
+        from .evaluation import gate_analysis, track_analysis
+        from .tracks.generator import gate_features, track_features
 
         report["tracks"] = {k: v for k, v in many.items() if k != "tracks"}
         report["track_analysis"] = track_analysis(
             results, [track_features(t) for t in many["tracks"]],
             [seed + k for k in range(count)])
+        report["gate_analysis"] = gate_analysis(
+            results, [gate_features(t) for t in many["tracks"]])
     if json_out is not None:
         write_report(report, json_out)
     if not quiet:
@@ -1029,6 +1031,17 @@ def print_track_analysis(report: dict[str, Any]) -> None:
         table.add_row(key, fmt(row["failed_mean"]), fmt(row["completed_mean"]),
                       *(fmt(v, ".0f") for v in q))
     console.print(table)
+    gates = report.get("gate_analysis")
+    if gates and gates["attempts"]:
+        table = Table(title=f"loss rate (%) per gate attempt by quartile of each gate feature "
+                            f"({gates['losses']} of {gates['attempts']} attempts lost, "
+                            f"{gates['loss_pct']:.1f} %)")
+        for name in ("gate feature", "lost mean", "passed mean", "Q1", "Q2", "Q3", "Q4"):
+            table.add_column(name, justify="right" if name != "gate feature" else "left")
+        for key, row in gates["features"].items():
+            table.add_row(key, fmt(row["failed_mean"]), fmt(row["completed_mean"]),
+                          *(fmt(v, ".1f") for v in row["failure_pct_by_quartile"]))
+        console.print(table)
     if analysis["worst"]:
         console.print("worst tracks: " + ", ".join(
             f"gen-seed{w['track']} ({w['gates_passed']}/{w['gates_to_pass']}, "

@@ -199,17 +199,10 @@ def fmt(value: Any, spec: str = ".2f", unit: str = "") -> str:
     return f"{value:{spec}}{unit}" if isinstance(value, float) else f"{value}{unit}"
 
 
-def track_analysis(results: list[EpisodeResult], features: list[dict[str, float]],
-                   ids: list[int], worst: int = 10) -> dict[str, Any]:
-    """What the failed tracks share, for an evaluation over many tracks (one episode each).
-
-    ``features[k]`` describes the track of ``results[k]`` (``tracks.generator.
-    track_features``), ``ids[k]`` names it (its generator seed). For each feature: its mean
-    over failed and over completed tracks, and the failure rate in each quartile of the
-    feature (``spread``: highest quartile rate minus lowest, in points; the list is sorted
-    by it, so the features failures share come first). ``worst``: the tracks with the
-    smallest share of gates passed."""
-    ok = np.array([r.success for r in results])
+def _by_quartile(features: list[dict[str, float]], ok: np.ndarray) -> dict[str, Any]:
+    """For each feature of ``features`` (one dict per item, ``ok[i]`` its outcome): means
+    over failed and over ok items, the failure rate (%) in each quartile of the feature and
+    its ``spread`` (highest quartile rate minus lowest, points), ranked by spread."""
     out: dict[str, Any] = {}
     for key in features[0]:
         values = np.array([f[key] for f in features], dtype=np.float64)
@@ -225,7 +218,49 @@ def track_analysis(results: list[EpisodeResult], features: list[dict[str, float]
             "failure_pct_by_quartile": rates,
             "spread": (max(present) - min(present)) if present else 0.0,
         }
-    ranked = dict(sorted(out.items(), key=lambda kv: -kv[1]["spread"]))
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]["spread"]))
+
+
+def gate_analysis(results: list[EpisodeResult], gate_features: list[list[dict[str, float]]]
+                  ) -> dict[str, Any]:
+    """Where along a course the failures happen, gate by gate (one episode per track).
+
+    ``gate_features[k]`` holds one dict per gate of ``results[k]``'s track, in course order
+    (``tracks.generator.gate_features``). Every gate an episode flew towards is an attempt:
+    the ones it passed, and the one it was heading for when it crashed or ran out of time
+    (a loss there). A long course fails more often than a short one only because it has
+    more gates; per attempt, a gate's own features show which gates a pilot loses. Returns
+    the attempts, the losses, the loss rate per attempt (%) and, per feature, the loss rate
+    in each quartile of that feature over all attempts (``_by_quartile``)."""
+    rows: list[dict[str, float]] = []
+    lost: list[bool] = []
+    for r, gates in zip(results, gate_features, strict=True):
+        if not gates:
+            continue
+        reached = min(r.gates_passed + (0 if r.success else 1), r.gates_to_pass)
+        for j in range(reached):
+            rows.append(gates[(r.start_gate + j) % len(gates)])
+            lost.append(not r.success and j == reached - 1)
+    if not rows:
+        return {"attempts": 0, "losses": 0, "loss_pct": None, "features": {}}
+    lost_arr = np.array(lost)
+    return {"attempts": len(rows), "losses": int(lost_arr.sum()),
+            "loss_pct": 100.0 * float(lost_arr.mean()),
+            "features": _by_quartile(rows, ~lost_arr)}
+
+
+def track_analysis(results: list[EpisodeResult], features: list[dict[str, float]],
+                   ids: list[int], worst: int = 10) -> dict[str, Any]:
+    """What the failed tracks share, for an evaluation over many tracks (one episode each).
+
+    ``features[k]`` describes the track of ``results[k]`` (``tracks.generator.
+    track_features``), ``ids[k]`` names it (its generator seed). For each feature: its mean
+    over failed and over completed tracks, and the failure rate in each quartile of the
+    feature (``spread``: highest quartile rate minus lowest, in points; the list is sorted
+    by it, so the features failures share come first). ``worst``: the tracks with the
+    smallest share of gates passed."""
+    ok = np.array([r.success for r in results])
+    ranked = _by_quartile(features, ok)
     order = sorted(range(len(results)), key=lambda k: (
         results[k].success, results[k].gates_passed / max(1, results[k].gates_to_pass)))
     worst_tracks = [{"track": ids[k], "gates_passed": results[k].gates_passed,

@@ -103,3 +103,55 @@ def test_seed_overlap_is_named():
     assert seed_overlap((1_000_000, 1_001_000), (0, 20_000)) is None
     assert "overlap" in seed_overlap((19_990, 20_990), (0, 20_000))
     assert "10 shared" in seed_overlap((19_990, 20_990), (0, 20_000))
+
+
+def test_gate_features_follow_the_geometry():
+    """Per gate: the leg from the previous gate (the start for gate 0), the turns in and
+    out, the signed climb, size and lean, and both gates of a split-S pair flagged."""
+    from icarus.tracks.generator import gate_features, is_reversal
+
+    tracks = generated_tracks(None, 0, 200)
+    split = next(t for t in tracks if any(is_reversal(a, b) for a, b in
+                                          zip(t.gates, t.gates[1:], strict=False)))
+    for t in (tracks[0], split):
+        feats = gate_features(t)
+        assert len(feats) == t.num_gates
+        points = [np.asarray(t.start_position)] + [np.asarray(g.position) for g in t.gates]
+        for k, (f, g) in enumerate(zip(feats, t.gates, strict=True)):
+            assert f["leg_m"] == pytest.approx(np.linalg.norm(points[k + 1] - points[k]))
+            assert f["climb_m"] == pytest.approx(points[k + 1][2] - points[k][2])
+            assert f["size_m"] == g.size
+            assert 0.0 <= f["turn_in_deg"] <= 180.0
+            if k > 0:  # the turn out of one gate is the turn into the next
+                assert feats[k - 1]["turn_out_deg"] == pytest.approx(f["turn_in_deg"])
+        assert feats[-1]["turn_out_deg"] == 0.0  # one lap: nothing after the last gate
+    pairs = [k for k in range(split.num_gates - 1)
+             if is_reversal(split.gates[k], split.gates[k + 1])]
+    flagged = {k for k, f in enumerate(gate_features(split)) if f["split_s"]}
+    assert flagged == {j for k in pairs for j in (k, k + 1)}
+    for k in pairs:
+        assert gate_features(split)[k + 1]["turn_in_deg"] > 120.0  # the reversal
+
+
+def test_gate_analysis_counts_attempts_and_the_gate_lost():
+    """Every gate flown towards is an attempt; a failed episode loses the gate it was
+    heading for (from its start gate on)."""
+    from icarus.evaluation import EpisodeResult, gate_analysis
+
+    def result(passed, to_pass, success, start=0, cause="gate_frame"):
+        return EpisodeResult(gates_passed=passed, gates_to_pass=to_pass, success=success,
+                             crash_cause="none" if success else cause, lap_time=None,
+                             episode_time=1.0, speed_at_gates=[], reward=0.0,
+                             start_gate=start)
+
+    gates = [{"size_m": s} for s in (0.8, 1.0, 1.5)]
+    results = [result(3, 3, True),  # 3 attempts, none lost
+               result(1, 3, False),  # passed gate 0, lost gate 1
+               result(0, 2, False, start=1, cause="none")]  # from gate 1: lost it (timeout)
+    out = gate_analysis(results, [gates] * 3)
+    assert (out["attempts"], out["losses"]) == (3 + 2 + 1, 2)
+    assert out["loss_pct"] == pytest.approx(100 * 2 / 6)
+    size = out["features"]["size_m"]
+    assert size["failed_mean"] == pytest.approx(1.0)  # both losses at gate 1
+    assert size["completed_mean"] == pytest.approx((0.8 + 1.0 + 1.5 + 0.8) / 4)
+    assert gate_analysis([], [])["attempts"] == 0

@@ -92,3 +92,9 @@ def test_many_track_eval_refuses_training_seeds_and_reports_features(generated_r
     assert set(report["track_analysis"]["features"]) >= {"max_turn_deg", "climb_m",
                                                          "max_lean_deg", "min_leg_m"}
     assert "run " in report["env_config"]  # flown with the run's env config (gate_frame)
+    gates = report["gate_analysis"]
+    # one attempt per gate passed, plus the gate each failed episode was lost at
+    failed = 6 - round(report["metrics"]["success_rate_pct"] * 6 / 100)
+    assert gates["attempts"] == round(report["metrics"]["avg_gates_passed"] * 6) + failed
+    assert gates["losses"] == failed
+    assert {"leg_m", "turn_in_deg", "size_m", "split_s"} <= set(gates["features"])

@@ -405,6 +405,45 @@ def track_features(track: Track) -> dict[str, float]:
     }
 
 
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    cos = float(a @ b) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-12)
+    return math.degrees(math.acos(min(1.0, max(-1.0, cos))))
+
+
+def gate_features(track: Track) -> list[dict[str, float]]:
+    """What makes each gate hard, for a per-gate failure analysis, one dict per gate in
+    course order: the leg into it (m, from the previous gate or the start), the turn into it
+    (deg between the previous gate's passage direction, or the start heading, and its own:
+    a split-S reversal is about 180), the turn out of it (to the next gate's direction; 0 at
+    the last gate of a one-lap course), its height change from the previous gate (m, signed:
+    a dive is negative), its opening (m), its lean (deg, largest of roll and pitch) and
+    whether it is half of a split-S pair (0 or 1)."""
+    gates, n = track.gates, track.num_gates
+    start_dir = np.array([math.cos(track.start_yaw), math.sin(track.start_yaw), 0.0])
+    out = []
+    for k, g in enumerate(gates):
+        prev_pos = np.asarray(track.start_position) if k == 0 else gates[k - 1].position
+        prev_dir = start_dir if k == 0 else gates[k - 1].normal
+        if k + 1 < n:
+            after = gates[k + 1]
+        elif track.laps > 1:
+            after = gates[0]
+        else:
+            after = None
+        split = any(is_reversal(g, other) for other in (
+            gates[k - 1] if k > 0 else None, after) if other is not None)
+        out.append({
+            "leg_m": float(np.linalg.norm(np.subtract(g.position, prev_pos))),
+            "turn_in_deg": _angle_deg(prev_dir, g.normal),
+            "turn_out_deg": 0.0 if after is None else _angle_deg(g.normal, after.normal),
+            "climb_m": float(g.position[2] - prev_pos[2]),
+            "size_m": float(g.size),
+            "lean_deg": math.degrees(max(abs(g.roll), abs(g.pitch))),
+            "split_s": float(split),
+        })
+    return out
+
+
 #: First seed of the held-out tracks a run's own final evaluation flies (training ranges
 #: should stay below it; ``icarus eval --tracks generated --seed S`` picks its own).
 HELD_OUT_START = 1_000_000
