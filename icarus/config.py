@@ -68,6 +68,14 @@ class TrainConfig(BaseModel):
     log_std_init: float = Field(
         -0.5, ge=-5, le=2, description="Initial log std of the Gaussian policy."
     )
+    action_mean: Literal["linear", "tanh"] = Field(
+        "linear",
+        description="The Gaussian policy's mean: the action head's output as it is "
+        "(linear), or through tanh, so the mean stays inside the action bound [-1, 1] "
+        "(samples around it are flown clipped). A linear mean can drift past the bound, "
+        "where every sample clips alike and PPO gets no gradient back; a tanh mean cannot, "
+        "and unlike action_bound_cost it charges nothing for exploration noise.",
+    )
     action_bound_cost: float = Field(
         0.0, ge=0, allow_inf_nan=False,
         description="Reward cost per step of c * sum(max(0, |a| - 1)^2) over the policy's "
@@ -288,6 +296,11 @@ class RunConfig(BaseModel):
                     f"[train] action_bound_cost = {self.train.action_bound_cost} is a PPO "
                     "reward cost; DAgger regresses the teacher's actions and has no "
                     "reward, set it to 0 or drop it")
+            if self.train.action_mean != "linear":
+                raise ValueError(
+                    f"[train] action_mean = {self.train.action_mean!r} is PPO's policy head; "
+                    "a DAgger student regresses the teacher's clipped actions with a linear "
+                    "head, drop it")
         return self
 
     def track_source(self, track: str | None = None):

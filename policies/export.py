@@ -140,6 +140,8 @@ def _torch_actor(npz_path: Path):
                 layers.append(linear)
                 if i < len(weights) - 1:
                     layers.append(activation())
+            if meta.get("output") == "tanh":
+                layers.append(torch.nn.Tanh())
             self.net = torch.nn.Sequential(*layers)
             self.register_buffer("mean", torch.from_numpy(np.asarray(mean, np.float32)))
             self.register_buffer("scale", torch.from_numpy(scale))
@@ -204,7 +206,11 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
     ) else "relu"
     arrays = linear_arrays(linears)
     norm = ObsNormalizer.from_file(vecnormalize_path)
+    from .ppo import TanhMeanMixin
+
     info = {"layers": len(linears), "activation": activation, **(meta or {})}
+    if isinstance(policy, TanhMeanMixin):
+        info["output"] = "tanh"  # the mean is tanh of the last layer
     info["normalized_obs"] = norm.mean is not None
     if norm.mean is not None:
         # an asymmetric critic's runs normalize the privileged block too: the actor takes

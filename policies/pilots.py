@@ -163,6 +163,11 @@ class NumpyPilot:
             np.tanh if self.meta["activation"] == "tanh" else (lambda x: np.maximum(x, 0.0))
         )
         self.name = str(path)
+        output = self.meta.get("output", "linear")
+        if output not in ("linear", "tanh"):
+            raise IcarusUserError(f"{path}: unknown output {output!r} (this ICARUS knows "
+                                  "'linear' and 'tanh'); export it again with this version")
+        self.tanh_output = output == "tanh"
         # a pilot that reads its last `history` observations (a distilled student's stack)
         history = self.meta.get("history", 1)
         if not isinstance(history, int) or history < 1 or \
@@ -202,7 +207,8 @@ class NumpyPilot:
 
     def raw_action(self, obs: np.ndarray) -> np.ndarray:
         """The network's mean action before the clip to [-1, 1] (where a mean past the bound
-        shows; ``benchmarks/action_saturation.py``). Advances the history as a call does."""
+        shows; ``benchmarks/action_saturation.py``; a tanh-mean pilot's stays inside).
+        Advances the history as a call does."""
         x = self.normalize(self.history(obs))
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
@@ -211,7 +217,7 @@ class NumpyPilot:
                 x = self.activation(x)
             if self.gru is not None and i == self.gru_after:
                 x = self._gru(x)
-        return x
+        return np.tanh(x) if self.tanh_output else x
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         return np.clip(self.raw_action(obs), -1.0, 1.0).astype(np.float32)

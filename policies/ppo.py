@@ -89,6 +89,29 @@ class Bf16ActorCriticPolicy(ActorCriticPolicy):
                                               device=self.device)
 
 
+class TanhMeanMixin:
+    """A Gaussian policy whose mean is ``tanh`` of the action head (``[train] action_mean =
+    "tanh"``): it stays inside the action bound, so the samples around it straddle the clip
+    instead of all clipping alike. The std is SB3's state-independent ``log_std``."""
+
+    def _get_action_dist_from_latent(self, latent_pi):
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+        if not isinstance(self.action_dist, DiagGaussianDistribution):
+            raise TypeError("action_mean = 'tanh' needs a diagonal Gaussian policy, got "
+                            f"{type(self.action_dist).__name__}")
+        mean = torch.tanh(self.action_net(latent_pi))
+        return self.action_dist.proba_distribution(mean, self.log_std)
+
+
+class TanhMeanPolicy(TanhMeanMixin, ActorCriticPolicy):
+    """SB3's MLP actor-critic with a tanh mean."""
+
+
+class TanhMeanBf16Policy(TanhMeanMixin, Bf16ActorCriticPolicy):
+    """The bfloat16-trunk actor-critic with a tanh mean."""
+
+
 class ScaledSchedule:
     """A learning-rate schedule times a factor the curriculum lowers at each promotion.
 
@@ -193,6 +216,10 @@ class AsymmetricActorCriticPolicy(ActorCriticPolicy):
             self.net_arch, self.activation_fn)
 
 
+class TanhMeanAsymmetricPolicy(TanhMeanMixin, AsymmetricActorCriticPolicy):
+    """The asymmetric actor-critic with a tanh mean."""
+
+
 def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None,
               actor_dim: int | None = None) -> Any:
     """PPO with an MLP policy ([256, 256] tanh by default) on CPU, from a ``TrainConfig``."""
@@ -202,10 +229,15 @@ def build_ppo(venv: Any, train: Any, tensorboard_log: str | None = None,
     activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[train.activation]
     schedule = ScaledSchedule(train.learning_rate, train.lr_schedule)
     precision = resolve_precision(getattr(train, "precision", "float32"))
-    policy: Any = Bf16ActorCriticPolicy if precision == "bfloat16" else "MlpPolicy"
+    tanh = getattr(train, "action_mean", "linear") == "tanh"
+    if precision == "bfloat16":
+        policy: Any = TanhMeanBf16Policy if tanh else Bf16ActorCriticPolicy
+    else:
+        policy = TanhMeanPolicy if tanh else "MlpPolicy"
     extra: dict[str, Any] = {}
     if actor_dim is not None:  # asymmetric: float32 (its extractor has no bfloat16 trunk)
-        policy, extra = AsymmetricActorCriticPolicy, {"actor_dim": actor_dim}
+        policy = TanhMeanAsymmetricPolicy if tanh else AsymmetricActorCriticPolicy
+        extra = {"actor_dim": actor_dim}
     return PPO(
         policy,
         venv,

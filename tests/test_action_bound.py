@@ -90,3 +90,62 @@ def test_a_pilot_files_raw_action_is_its_action_before_the_clip():
         past += int((np.abs(raw) > 1).sum())
         obs = env.step(act)[0]
     assert past > 0  # this pilot's means do leave the box
+
+
+def test_a_tanh_mean_policy_keeps_its_mean_inside_the_bound_and_exports(tmp_path: Path):
+    """action_mean = "tanh": the Gaussian mean is tanh of the head, whatever the weights;
+    the exported pilot file (numpy and the torch module behind ONNX) flies the same mean."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from icarus.policies.export import _torch_actor
+    from icarus.policies.pilots import NumpyPilot
+
+    config = tmp_path / "tiny.toml"
+    config.write_text(tiny_config(keep_checkpoints=1, eval_episodes=0, action_mean="tanh"))
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", "--steps", "1024", "--out", str(out),
+                                      "--config", str(config), "--quiet"],
+                                catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    model = PPO.load(str(out / "final" / "model.zip"), device="cpu")
+    with torch.no_grad():
+        model.policy.action_net.weight.mul_(50.0)  # a head far past the bound
+        obs = torch.randn(64, 39) * 3
+        mean = model.policy.get_distribution(obs).distribution.mean
+        head = model.policy.action_net(model.policy.mlp_extractor.forward_actor(
+            model.policy.extract_features(obs, model.policy.pi_features_extractor)))
+    assert (mean.abs() < 1).all() and (head.abs() > 1).any()
+    torch.testing.assert_close(mean, torch.tanh(head))
+    pilot = NumpyPilot(out / "pilot.npz")
+    assert pilot.meta["output"] == "tanh"
+    trained = PPO.load(str(out / "final" / "model.zip"), device="cpu")
+    obs = np.random.default_rng(0).normal(size=(16, 39)).astype(np.float32)
+    norm = pilot.normalize(obs)
+    with torch.no_grad():
+        expected = trained.policy.get_distribution(
+            torch.from_numpy(norm)).distribution.mean.numpy()
+        actor, _ = _torch_actor(out / "pilot.npz")
+        onnx_side = actor(torch.from_numpy(obs)).numpy()
+    np.testing.assert_allclose(pilot.raw_action(obs), expected, atol=1e-5)
+    np.testing.assert_allclose(onnx_side, np.clip(expected, -1, 1), atol=1e-5)
+
+
+def test_action_mean_is_fixed_on_resume_and_refused_with_dagger(tmp_path: Path):
+    from icarus.config import RunConfig
+
+    with pytest.raises(ValueError, match="action_mean = 'tanh' is PPO's policy head"):
+        RunConfig.model_validate({"train": {"method": "dagger", "action_mean": "tanh"},
+                                  "distill": {"teacher": "generalist"}})
+    config = tmp_path / "tiny.toml"
+    config.write_text(tiny_config(keep_checkpoints=1, eval_episodes=0))
+    out = tmp_path / "run"
+    runner = CliRunner()
+    assert runner.invoke(app, ["train", "--steps", "512", "--out", str(out), "--config",
+                               str(config), "--quiet"]).exit_code == 0
+    overlay = tmp_path / "tanh.toml"
+    overlay.write_text('[train]\naction_mean = "tanh"\n')
+    result = runner.invoke(app, ["train", "--resume", str(out), "--config", str(overlay),
+                                 "--quiet"])
+    assert result.exit_code != 0
+    assert "action_mean = 'tanh'" in str(result.exception) and "'linear'" in str(result.exception)

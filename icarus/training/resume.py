@@ -60,6 +60,7 @@ FIXED_ON_RESUME = {
     "net_arch": "the network's layer sizes",
     "activation": "the network's activation",
     "critic": "the critic's inputs",
+    "action_mean": "the policy's mean head (linear or tanh)",
     "precision": "the network's number format",
     "log_std_init": "the starting exploration std of a new network",
     "normalize_obs": "the observation normalization the network was trained behind",
