@@ -1017,6 +1017,13 @@ def _many_tracks(tracks: str | None, count: int, seed: int, policy: str,
             "generator": generator.model_dump(), "generation": stats.as_dict()}
 
 
+def _feature_label(key: str, row: dict[str, Any]) -> str:
+    """A feature's table label; a feature grouped by value names its values (columns)."""
+    if "values" in row:
+        return f"{key} (= {', '.join(f'{v:g}' for v in row['values'])})"
+    return key
+
+
 def print_track_analysis(report: dict[str, Any]) -> None:
     """The features failed tracks share, by failure rate per quartile of each feature."""
     from .evaluation import fmt
@@ -1028,8 +1035,8 @@ def print_track_analysis(report: dict[str, Any]) -> None:
         table.add_column(name, justify="right" if name != "feature" else "left")
     for key, row in analysis["features"].items():
         q = row["failure_pct_by_quartile"]
-        table.add_row(key, fmt(row["failed_mean"]), fmt(row["completed_mean"]),
-                      *(fmt(v, ".0f") for v in q))
+        table.add_row(_feature_label(key, row), fmt(row["failed_mean"]),
+                      fmt(row["completed_mean"]), *(fmt(v, ".0f") for v in q))
     console.print(table)
     gates = report.get("gate_analysis")
     if gates and gates["attempts"]:
@@ -1039,7 +1046,8 @@ def print_track_analysis(report: dict[str, Any]) -> None:
         for name in ("gate feature", "lost mean", "passed mean", "Q1", "Q2", "Q3", "Q4"):
             table.add_column(name, justify="right" if name != "gate feature" else "left")
         for key, row in gates["features"].items():
-            table.add_row(key, fmt(row["failed_mean"]), fmt(row["completed_mean"]),
+            table.add_row(_feature_label(key, row), fmt(row["failed_mean"]),
+                          fmt(row["completed_mean"]),
                           *(fmt(v, ".1f") for v in row["failure_pct_by_quartile"]))
         console.print(table)
     if analysis["worst"]:

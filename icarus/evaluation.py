@@ -202,22 +202,31 @@ def fmt(value: Any, spec: str = ".2f", unit: str = "") -> str:
 def _by_quartile(features: list[dict[str, float]], ok: np.ndarray) -> dict[str, Any]:
     """For each feature of ``features`` (one dict per item, ``ok[i]`` its outcome): means
     over failed and over ok items, the failure rate (%) in each quartile of the feature and
-    its ``spread`` (highest quartile rate minus lowest, points), ranked by spread."""
+    its ``spread`` (highest quartile rate minus lowest, points), ranked by spread. A
+    feature of at most 4 distinct values (a flag, a split-S count) is grouped by value
+    instead (``values`` in place of ``quartile_edges``; rates in that order)."""
     out: dict[str, Any] = {}
     for key in features[0]:
         values = np.array([f[key] for f in features], dtype=np.float64)
-        edges = np.quantile(values, [0.0, 0.25, 0.5, 0.75, 1.0])
-        bins = np.clip(np.searchsorted(edges[1:-1], values, side="right"), 0, 3)
+        distinct = np.unique(values)
+        row: dict[str, Any] = {
+            "failed_mean": float(values[~ok].mean()) if (~ok).any() else None,
+            "completed_mean": float(values[ok].mean()) if ok.any() else None,
+        }
+        if distinct.size <= 4:
+            # a flag or a small count (split-S): quartiles would tie; one group per value
+            bins = np.searchsorted(distinct, values)
+            row["values"] = distinct.tolist()
+        else:
+            edges = np.quantile(values, [0.0, 0.25, 0.5, 0.75, 1.0])
+            bins = np.clip(np.searchsorted(edges[1:-1], values, side="right"), 0, 3)
+            row["quartile_edges"] = edges.tolist()
         rates = [100.0 * float((~ok[bins == b]).mean()) if (bins == b).any() else None
                  for b in range(4)]
         present = [r for r in rates if r is not None]
-        out[key] = {
-            "failed_mean": float(values[~ok].mean()) if (~ok).any() else None,
-            "completed_mean": float(values[ok].mean()) if ok.any() else None,
-            "quartile_edges": edges.tolist(),
-            "failure_pct_by_quartile": rates,
-            "spread": (max(present) - min(present)) if present else 0.0,
-        }
+        row["failure_pct_by_quartile"] = rates
+        row["spread"] = (max(present) - min(present)) if present else 0.0
+        out[key] = row
     return dict(sorted(out.items(), key=lambda kv: -kv[1]["spread"]))
 
 

@@ -144,7 +144,7 @@ def test_gate_analysis_counts_attempts_and_the_gate_lost():
                              episode_time=1.0, speed_at_gates=[], reward=0.0,
                              start_gate=start)
 
-    gates = [{"size_m": s} for s in (0.8, 1.0, 1.5)]
+    gates = [{"size_m": s, "split_s": f} for s, f in ((0.8, 0.0), (1.0, 1.0), (1.5, 0.0))]
     results = [result(3, 3, True),  # 3 attempts, none lost
                result(1, 3, False),  # passed gate 0, lost gate 1
                result(0, 2, False, start=1, cause="none")]  # from gate 1: lost it (timeout)
@@ -154,4 +154,7 @@ def test_gate_analysis_counts_attempts_and_the_gate_lost():
     size = out["features"]["size_m"]
     assert size["failed_mean"] == pytest.approx(1.0)  # both losses at gate 1
     assert size["completed_mean"] == pytest.approx((0.8 + 1.0 + 1.5 + 0.8) / 4)
+    flag = out["features"]["split_s"]  # two values: grouped by value, not by quartile
+    assert flag["values"] == [0.0, 1.0] and "quartile_edges" not in flag
+    assert flag["failure_pct_by_quartile"] == [0.0, pytest.approx(200 / 3), None, None]
     assert gate_analysis([], [])["attempts"] == 0
