@@ -199,15 +199,21 @@ def fmt(value: Any, spec: str = ".2f", unit: str = "") -> str:
     return f"{value:{spec}}{unit}" if isinstance(value, float) else f"{value}{unit}"
 
 
-def _by_quartile(features: list[dict[str, float]], ok: np.ndarray) -> dict[str, Any]:
-    """For each feature of ``features`` (one dict per item, ``ok[i]`` its outcome): means
+def _by_quartile(features: list[dict[str, float]], outcome: np.ndarray) -> dict[str, Any]:
+    """For each feature of ``features`` (one dict per item, ``outcome[i]`` True where it
+    went well): means
     over failed and over ok items, the failure rate (%) in each quartile of the feature and
     its ``spread`` (highest quartile rate minus lowest, points), ranked by spread. A
     feature of at most 4 distinct values (a flag, a split-S count) is grouped by value
-    instead (``values`` in place of ``quartile_edges``; rates in that order)."""
+    instead (``values`` in place of ``quartile_edges``; rates in that order). NaN values
+    (the feature does not apply, like the turn out of a course's last gate) are left out."""
     out: dict[str, Any] = {}
     for key in features[0]:
         values = np.array([f[key] for f in features], dtype=np.float64)
+        known = ~np.isnan(values)  # NaN: the feature does not apply to that item
+        values, ok = values[known], outcome[known]
+        if values.size == 0:
+            continue
         distinct = np.unique(values)
         row: dict[str, Any] = {
             "failed_mean": float(values[~ok].mean()) if (~ok).any() else None,

@@ -140,7 +140,12 @@ def _torch_actor(npz_path: Path):
                 layers.append(linear)
                 if i < len(weights) - 1:
                     layers.append(activation())
-            if meta.get("output") == "tanh":
+            output = meta.get("output", "linear")
+            if output not in ("linear", "tanh"):
+                raise IcarusUserError(f"{npz_path}: unknown output {output!r} (this ICARUS "
+                                      "knows 'linear' and 'tanh'); export it again with "
+                                      "this version")
+            if output == "tanh":
                 layers.append(torch.nn.Tanh())
             self.net = torch.nn.Sequential(*layers)
             self.register_buffer("mean", torch.from_numpy(np.asarray(mean, np.float32)))

@@ -98,7 +98,7 @@ def test_a_tanh_mean_policy_keeps_its_mean_inside_the_bound_and_exports(tmp_path
     import torch
     from stable_baselines3 import PPO
 
-    from icarus.policies.export import _torch_actor
+    from icarus.policies.export import _torch_actor, export_pilot
     from icarus.policies.pilots import NumpyPilot
 
     config = tmp_path / "tiny.toml"
@@ -108,27 +108,31 @@ def test_a_tanh_mean_policy_keeps_its_mean_inside_the_bound_and_exports(tmp_path
                                       "--config", str(config), "--quiet"],
                                 catch_exceptions=False)
     assert result.exit_code == 0, result.output
+    assert NumpyPilot(out / "pilot.npz").meta["output"] == "tanh"
     model = PPO.load(str(out / "final" / "model.zip"), device="cpu")
+    policy = model.policy
     with torch.no_grad():
-        model.policy.action_net.weight.mul_(50.0)  # a head far past the bound
-        obs = torch.randn(64, 39) * 3
-        mean = model.policy.get_distribution(obs).distribution.mean
-        head = model.policy.action_net(model.policy.mlp_extractor.forward_actor(
-            model.policy.extract_features(obs, model.policy.pi_features_extractor)))
-    assert (mean.abs() < 1).all() and (head.abs() > 1).any()
-    torch.testing.assert_close(mean, torch.tanh(head))
-    pilot = NumpyPilot(out / "pilot.npz")
-    assert pilot.meta["output"] == "tanh"
-    trained = PPO.load(str(out / "final" / "model.zip"), device="cpu")
-    obs = np.random.default_rng(0).normal(size=(16, 39)).astype(np.float32)
-    norm = pilot.normalize(obs)
+        policy.action_net.weight.mul_(100.0)  # a head far past the bound
+        policy.action_net.bias.fill_(0.5)
+    inflated = tmp_path / "inflated.zip"
+    model.save(str(inflated))
+    pilot_file = export_pilot(inflated, out / "final" / "vecnormalize.pkl",
+                              tmp_path / "inflated.npz")
+    pilot = NumpyPilot(pilot_file)
+    obs = np.random.default_rng(0).normal(size=(64, 39)).astype(np.float32) * 3
+    norm = torch.from_numpy(pilot.normalize(obs))
     with torch.no_grad():
-        expected = trained.policy.get_distribution(
-            torch.from_numpy(norm)).distribution.mean.numpy()
-        actor, _ = _torch_actor(out / "pilot.npz")
+        mean = policy.get_distribution(norm).distribution.mean
+        head = policy.action_net(policy.mlp_extractor.forward_actor(
+            policy.extract_features(norm, policy.pi_features_extractor)))
+        actor, _ = _torch_actor(pilot_file)
         onnx_side = actor(torch.from_numpy(obs)).numpy()
-    np.testing.assert_allclose(pilot.raw_action(obs), expected, atol=1e-5)
-    np.testing.assert_allclose(onnx_side, np.clip(expected, -1, 1), atol=1e-5)
+    assert (mean.abs() <= 1).all() and (head.abs() > 2).float().mean() > 0.2
+    torch.testing.assert_close(mean, torch.tanh(head))
+    raw = pilot.raw_action(obs)
+    assert np.abs(raw - head.numpy()).max() > 0.5  # a linear output would be far off
+    np.testing.assert_allclose(raw, mean.numpy(), atol=1e-5)
+    np.testing.assert_allclose(onnx_side, mean.numpy(), atol=1e-5)
 
 
 def test_action_mean_is_fixed_on_resume_and_refused_with_dagger(tmp_path: Path):

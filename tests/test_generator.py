@@ -124,7 +124,7 @@ def test_gate_features_follow_the_geometry():
             assert 0.0 <= f["turn_in_deg"] <= 180.0
             if k > 0:  # the turn out of one gate is the turn into the next
                 assert feats[k - 1]["turn_out_deg"] == pytest.approx(f["turn_in_deg"])
-        assert feats[-1]["turn_out_deg"] == 0.0  # one lap: nothing after the last gate
+        assert math.isnan(feats[-1]["turn_out_deg"])  # one lap: nothing after the last gate
     pairs = [k for k in range(split.num_gates - 1)
              if is_reversal(split.gates[k], split.gates[k + 1])]
     flagged = {k for k, f in enumerate(gate_features(split)) if f["split_s"]}
@@ -157,4 +157,11 @@ def test_gate_analysis_counts_attempts_and_the_gate_lost():
     flag = out["features"]["split_s"]  # two values: grouped by value, not by quartile
     assert flag["values"] == [0.0, 1.0] and "quartile_edges" not in flag
     assert flag["failure_pct_by_quartile"] == [0.0, pytest.approx(200 / 3), None, None]
+    # a feature that does not apply (NaN) leaves those attempts out of its row alone
+    for g, turn in zip(gates, (10.0, 20.0, math.nan), strict=True):
+        g["turn_out_deg"] = turn
+    out = gate_analysis(results, [gates] * 3)
+    assert out["features"]["turn_out_deg"]["completed_mean"] == pytest.approx(40 / 3)
+    assert out["features"]["turn_out_deg"]["values"] == [10.0, 20.0]
+    assert out["features"]["size_m"]["completed_mean"] == pytest.approx(4.1 / 4)
     assert gate_analysis([], [])["attempts"] == 0

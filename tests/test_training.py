@@ -281,5 +281,10 @@ def test_a_resume_that_changes_the_network_is_refused(short_run: Path, tmp_path:
     message = str(result.exception)
     assert "net_arch = [32, 32]" in message and "[256, 256]" in message and "--out" in message
     assert (run / "config.toml").read_text() == before  # nothing of the run was touched
+    extra.write_text('[env]\nobservation = "gate_frame"\n')  # same size, other meaning
+    result = CliRunner().invoke(app, ["train", "--resume", str(run), "--config", str(extra),
+                                      "--quiet"])
+    assert isinstance(result.exception, IcarusUserError)
+    assert "[env] observation = 'gate_frame'" in str(result.exception)
     extra.write_text("[train]\nnet_arch = [256, 256]\n")  # the run's own value: no change
     assert list(load_resume_config(run, extra).train.net_arch) == [256, 256]

@@ -414,10 +414,11 @@ def gate_features(track: Track) -> list[dict[str, float]]:
     """What makes each gate hard, for a per-gate failure analysis, one dict per gate in
     course order: the leg into it (m, from the previous gate or the start), the turn into it
     (deg between the previous gate's passage direction, or the start heading, and its own:
-    a split-S reversal is about 180), the turn out of it (to the next gate's direction; 0 at
-    the last gate of a one-lap course), its height change from the previous gate (m, signed:
-    a dive is negative), its opening (m), its lean (deg, largest of roll and pitch) and
-    whether it is half of a split-S pair (0 or 1)."""
+    a split-S reversal is about 180), the turn out of it (to the next gate's direction; NaN
+    at the last gate of a one-lap course, which has none), its height change from the
+    previous gate (m, signed: a dive is negative), its opening (m), its lean (deg, largest
+    of roll and pitch) and whether it is half of a split-S pair (0 or 1). Gate 0's leg, turn
+    in and climb are from the start pose (its first lap's, on a lapped course)."""
     gates, n = track.gates, track.num_gates
     start_dir = np.array([math.cos(track.start_yaw), math.sin(track.start_yaw), 0.0])
     out = []
@@ -430,12 +431,12 @@ def gate_features(track: Track) -> list[dict[str, float]]:
             after = gates[0]
         else:
             after = None
-        split = any(is_reversal(g, other) for other in (
-            gates[k - 1] if k > 0 else None, after) if other is not None)
+        before = gates[k - 1] if k > 0 else (gates[-1] if track.laps > 1 else None)
+        split = any(is_reversal(g, other) for other in (before, after) if other is not None)
         out.append({
             "leg_m": float(np.linalg.norm(np.subtract(g.position, prev_pos))),
             "turn_in_deg": _angle_deg(prev_dir, g.normal),
-            "turn_out_deg": 0.0 if after is None else _angle_deg(g.normal, after.normal),
+            "turn_out_deg": math.nan if after is None else _angle_deg(g.normal, after.normal),
             "climb_m": float(g.position[2] - prev_pos[2]),
             "size_m": float(g.size),
             "lean_deg": math.degrees(max(abs(g.roll), abs(g.pitch))),

@@ -92,6 +92,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
         venv = VecNormalize.load(str(checkpoint / "vecnormalize.pkl"), venv)
         venv.action_space = action_space  # the pickle keeps the space it was saved with
         venv.training = True
+        venv.gamma, venv.clip_obs = t.gamma, t.clip_obs  # and its gamma and clip: this run's
     elif t.normalize_obs or t.normalize_reward:
         venv = VecNormalize(venv, norm_obs=t.normalize_obs, norm_reward=t.normalize_reward,
                             clip_obs=t.clip_obs, gamma=t.gamma)

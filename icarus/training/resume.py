@@ -37,8 +37,7 @@ def load_resume_config(run_dir: Path, config_file: Path | None,
     base = read_toml(saved, "run config")
     if config_file is not None:
         extra = read_config_tables(config_file)
-        _refuse_network_changes(base.get("train", {}), extra.get("train", {}), run_dir,
-                                config_file)
+        _refuse_network_changes(base, extra, run_dir, config_file)
         _deep_update(base, extra)
     try:
         text = RunConfig.model_validate(base).to_toml()
@@ -53,39 +52,40 @@ def load_resume_config(run_dir: Path, config_file: Path | None,
         merged.unlink(missing_ok=True)
 
 
-# [train] settings that shape the network or what it was built for: a checkpoint holds that
-# network, so a resumed run cannot take new values (a new run can).
+# Settings that shape the network or what it reads: a checkpoint holds that network, so a
+# resumed run cannot take new values (a new run can). (table, key): what it is.
 FIXED_ON_RESUME = {
-    "method": "the training method",
-    "net_arch": "the network's layer sizes",
-    "activation": "the network's activation",
-    "critic": "the critic's inputs",
-    "action_mean": "the policy's mean head (linear or tanh)",
-    "precision": "the network's number format",
-    "log_std_init": "the starting exploration std of a new network",
-    "normalize_obs": "the observation normalization the network was trained behind",
+    ("train", "method"): "the training method",
+    ("train", "net_arch"): "the network's layer sizes",
+    ("train", "activation"): "the network's activation",
+    ("train", "critic"): "the critic's inputs",
+    ("train", "action_mean"): "the policy's mean head (linear or tanh)",
+    ("train", "precision"): "the policy class the checkpoint was saved with",
+    ("train", "log_std_init"): "the starting exploration std of a new network",
+    ("train", "normalize_obs"): "the observation normalization the network was trained behind",
+    ("train", "normalize_reward"): "the return normalization its statistics were kept for",
+    ("env", "observation"): "the observation layout the network reads",
+    ("distill", "history"): "the observations a student's network reads",
+    ("distill", "history_stride"): "the spacing of a student's observation history",
+    ("distill", "recurrent"): "a student's recurrent cell",
 }
 
 
 def _refuse_network_changes(saved: dict[str, Any], extra: dict[str, Any], run_dir: Path,
                             config_file: Path) -> None:
-    from ..config import TrainConfig
-
-    defaults = TrainConfig()
-    for name, what in FIXED_ON_RESUME.items():
-        if name not in extra:
+    """Refuse an overlay ``extra`` that changes a ``FIXED_ON_RESUME`` setting of the run's
+    saved config (unset keys of the saved file are the defaults)."""
+    defaults = RunConfig()
+    for (table, name), what in FIXED_ON_RESUME.items():
+        if name not in extra.get(table, {}):
             continue
-        before = saved.get(name, getattr(defaults, name))
-        after = extra[name]
+        before = saved.get(table, {}).get(name, getattr(getattr(defaults, table), name))
+        after = extra[table][name]
         if isinstance(before, (list, tuple)) and isinstance(after, (list, tuple)):
             before, after = list(before), list(after)
-        if name == "precision":  # "auto" is whatever this machine resolves it to
-            from ..policies.ppo import resolve_precision
-
-            before, after = resolve_precision(str(before)), resolve_precision(str(after))
         if before != after:
             raise IcarusUserError(
-                f"{config_file}: [train] {name} = {after!r}, but the run in {run_dir} was "
+                f"{config_file}: [{table}] {name} = {after!r}, but the run in {run_dir} was "
                 f"trained with {name} = {before!r} ({what}), which its checkpoint keeps; "
                 f"drop {name} from the config to resume, or start a new run with --out"
             )
