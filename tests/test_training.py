@@ -263,6 +263,10 @@ def test_a_resumed_run_trains_with_its_new_ppo_settings(short_run: Path, tmp_pat
     assert (model.gamma, model.n_epochs, model.ent_coef) == (0.995, 3, 0.01)
     assert model.clip_range(1.0) == pytest.approx(0.1)
     assert load_run_config(run / "config.toml").train.gamma == 0.995
+    import pickle
+
+    with (run / "final" / "vecnormalize.pkl").open("rb") as f:
+        assert pickle.load(f).gamma == 0.995  # the return statistics' discount follows
 
 
 def test_a_resume_that_changes_the_network_is_refused(short_run: Path, tmp_path: Path) -> None:
