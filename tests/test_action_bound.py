@@ -72,15 +72,27 @@ def test_a_run_resumes_with_an_action_bound_cost(tmp_path: Path):
     assert logged and min(logged) < 0
 
 
-def test_a_pilot_files_raw_action_is_its_action_before_the_clip():
+def test_a_pilot_files_raw_action_is_its_action_before_the_clip(tmp_path: Path):
+    """raw_action is the mean before the clip: past the box for a linear head scaled up
+    (the shipped generalist's weights, last layer x 5), inside it for the shipped tanh one."""
+    import json
+
+    from icarus.policies.export import write_pilot_file
     from icarus.policies.loader import PILOTS_DIR, SHIPPED_PILOTS
     from icarus.policies.pilots import NumpyPilot
     from icarus.tracks.source import GeneratedTracks
 
-    path = PILOTS_DIR / SHIPPED_PILOTS["generalist"]
+    shipped = PILOTS_DIR / SHIPPED_PILOTS["generalist"]
+    with np.load(shipped, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        arrays = {k: data[k] for k in data.files if k != "meta"}
+    last = meta["layers"] - 1
+    arrays[f"w{last}"] = arrays[f"w{last}"] * 5.0
+    meta["output"] = "linear"
+    loud = write_pilot_file(tmp_path / "loud.npz", meta, arrays)
     env = make_env("mujoco", GeneratedTracks(seeds=(1_000_000, 1_000_016)), num_envs=16,
-                   seed=0, observation=NumpyPilot(path).meta["observation"], episode_time=60)
-    a, b = NumpyPilot(path), NumpyPilot(path)
+                   seed=0, observation=meta["observation"], episode_time=60)
+    a, b, tanh = NumpyPilot(loud), NumpyPilot(loud), NumpyPilot(shipped)
     obs, _ = env.reset(seed=0)
     past = 0
     for _ in range(40):
@@ -88,6 +100,7 @@ def test_a_pilot_files_raw_action_is_its_action_before_the_clip():
         act = b(obs)
         np.testing.assert_allclose(act, np.clip(raw, -1, 1), atol=1e-6)
         past += int((np.abs(raw) > 1).sum())
+        assert np.abs(tanh.raw_action(obs)).max() <= 1.0
         obs = env.step(act)[0]
     assert past > 0  # this pilot's means do leave the box
 
