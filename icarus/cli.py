@@ -1024,32 +1024,36 @@ def _feature_label(key: str, row: dict[str, Any]) -> str:
     return key
 
 
-def print_track_analysis(report: dict[str, Any]) -> None:
-    """The features failed tracks share, by failure rate per quartile of each feature."""
+def _feature_table(title: str, heads: tuple[str, str, str], features: dict[str, Any],
+                   spec: str) -> Table:
+    """One row per feature of an ``evaluation._by_quartile`` result: its label, the means
+    over failed and over ok items, the failure rate per quartile (or per value)."""
     from .evaluation import fmt
 
-    analysis, gen = report["track_analysis"], report["tracks"]["generation"]
-    table = Table(title="failure rate (%) by quartile of each track feature "
-                        f"(generator rejected {100 * gen['rejection_rate']:.0f} % of draws)")
-    for name in ("feature", "failed mean", "completed mean", "Q1", "Q2", "Q3", "Q4"):
-        table.add_column(name, justify="right" if name != "feature" else "left")
-    for key, row in analysis["features"].items():
-        q = row["failure_pct_by_quartile"]
+    table = Table(title=title)
+    for name in (*heads, "Q1", "Q2", "Q3", "Q4"):
+        table.add_column(name, justify="left" if name == heads[0] else "right")
+    for key, row in features.items():
         table.add_row(_feature_label(key, row), fmt(row["failed_mean"]),
-                      fmt(row["completed_mean"]), *(fmt(v, ".0f") for v in q))
-    console.print(table)
+                      fmt(row["completed_mean"]),
+                      *(fmt(v, spec) for v in row["failure_pct_by_quartile"]))
+    return table
+
+
+def print_track_analysis(report: dict[str, Any]) -> None:
+    """The features failed tracks share, by failure rate per quartile of each feature."""
+    analysis, gen = report["track_analysis"], report["tracks"]["generation"]
+    console.print(_feature_table(
+        "failure rate (%) by quartile of each track feature "
+        f"(generator rejected {100 * gen['rejection_rate']:.0f} % of draws)",
+        ("feature", "failed mean", "completed mean"), analysis["features"], ".0f"))
     gates = report.get("gate_analysis")
     if gates and gates["attempts"]:
-        table = Table(title=f"loss rate (%) per gate attempt by quartile of each gate feature "
-                            f"({gates['losses']} of {gates['attempts']} attempts lost, "
-                            f"{gates['loss_pct']:.1f} %)")
-        for name in ("gate feature", "lost mean", "passed mean", "Q1", "Q2", "Q3", "Q4"):
-            table.add_column(name, justify="right" if name != "gate feature" else "left")
-        for key, row in gates["features"].items():
-            table.add_row(_feature_label(key, row), fmt(row["failed_mean"]),
-                          fmt(row["completed_mean"]),
-                          *(fmt(v, ".1f") for v in row["failure_pct_by_quartile"]))
-        console.print(table)
+        console.print(_feature_table(
+            "loss rate (%) per gate attempt by quartile of each gate feature "
+            f"({gates['losses']} of {gates['attempts']} attempts lost, "
+            f"{gates['loss_pct']:.1f} %)",
+            ("gate feature", "lost mean", "passed mean"), gates["features"], ".1f"))
     if analysis["worst"]:
         console.print("worst tracks: " + ", ".join(
             f"gen-seed{w['track']} ({w['gates_passed']}/{w['gates_to_pass']}, "

@@ -117,6 +117,8 @@ def _torch_actor(npz_path: Path):
     """A torch module equal to the NumpyPilot of ``npz_path`` (normalize, MLP, clip)."""
     import torch
 
+    from .pilots import pilot_output
+
     with np.load(npz_path, allow_pickle=False) as data:
         meta = json.loads(str(data["meta"]))
         weights = [data[f"w{i}"] for i in range(meta["layers"])]
@@ -140,12 +142,7 @@ def _torch_actor(npz_path: Path):
                 layers.append(linear)
                 if i < len(weights) - 1:
                     layers.append(activation())
-            output = meta.get("output", "linear")
-            if output not in ("linear", "tanh"):
-                raise IcarusUserError(f"{npz_path}: unknown output {output!r} (this ICARUS "
-                                      "knows 'linear' and 'tanh'); export it again with "
-                                      "this version")
-            if output == "tanh":
+            if pilot_output(meta, npz_path) == "tanh":
                 layers.append(torch.nn.Tanh())
             self.net = torch.nn.Sequential(*layers)
             self.register_buffer("mean", torch.from_numpy(np.asarray(mean, np.float32)))

@@ -101,6 +101,16 @@ class SB3Pilot:
         return np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
 
 
+def pilot_output(meta: dict, path: Path) -> str:
+    """What a pilot file's last layer feeds: ``"linear"`` (files without the key) or
+    ``"tanh"`` (a tanh-mean policy); an unknown value is refused."""
+    output = meta.get("output", "linear")
+    if output not in ("linear", "tanh"):
+        raise IcarusUserError(f"{path}: unknown output {output!r} (this ICARUS knows "
+                              "'linear' and 'tanh'); export it again with this version")
+    return output
+
+
 class NumpyPilot:
     """The actor of a trained policy, in numpy: observation stats, MLP, mean action."""
 
@@ -163,11 +173,7 @@ class NumpyPilot:
             np.tanh if self.meta["activation"] == "tanh" else (lambda x: np.maximum(x, 0.0))
         )
         self.name = str(path)
-        output = self.meta.get("output", "linear")
-        if output not in ("linear", "tanh"):
-            raise IcarusUserError(f"{path}: unknown output {output!r} (this ICARUS knows "
-                                  "'linear' and 'tanh'); export it again with this version")
-        self.tanh_output = output == "tanh"
+        self.tanh_output = pilot_output(self.meta, path) == "tanh"
         # a pilot that reads its last `history` observations (a distilled student's stack)
         history = self.meta.get("history", 1)
         if not isinstance(history, int) or history < 1 or \
