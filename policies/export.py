@@ -29,7 +29,7 @@ from icarus.drone import DroneParams, resolve_drone
 from icarus.errors import IcarusUserError
 from icarus.observation import OBS_DIM
 
-FORMAT_VERSION = 1
+from .pilots import FORMAT_VERSION
 
 
 def interface_meta(drone: str | dict | DroneParams, control_hz: int,
@@ -117,7 +117,7 @@ def _torch_actor(npz_path: Path):
     """A torch module equal to the NumpyPilot of ``npz_path`` (normalize, MLP, clip)."""
     import torch
 
-    from .pilots import pilot_output
+    from .pilots import check_format, pilot_output
 
     with np.load(npz_path, allow_pickle=False) as data:
         meta = json.loads(str(data["meta"]))
@@ -126,6 +126,7 @@ def _torch_actor(npz_path: Path):
         size = int(weights[0].shape[1])  # the observation size the network takes
         mean = data["obs_mean"] if "obs_mean" in data else np.zeros(size, np.float32)
         var = data["obs_var"] if "obs_var" in data else None
+    check_format(meta, npz_path)
     clip = float(meta.get("clip_obs", 10.0))
     scale = (np.ones(size, np.float32) if var is None
              else 1.0 / np.sqrt(var + meta.get("epsilon", 1e-8))).astype(np.float32)

@@ -101,6 +101,25 @@ class SB3Pilot:
         return np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
 
 
+# The pilot file format: 1 is the first; 2 adds the ``output`` key (a tanh-mean policy's
+# last layer feeds tanh). A reader refuses a newer version rather than guess what it means.
+FORMAT_VERSION = 2
+
+
+def check_format(meta: dict, path: Path) -> None:
+    """Refuse a pilot file written by a newer ICARUS (its ``format_version`` is above
+    ``FORMAT_VERSION``), naming both versions and the fix."""
+    version = meta.get("format_version", 1)
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise IcarusUserError(f"{path}: format_version {version!r} is not a pilot file "
+                              "version (1, 2, ...); export it again with "
+                              "`icarus export RUN --format weights`")
+    if version > FORMAT_VERSION:
+        raise IcarusUserError(f"{path}: pilot file format {version} is newer than this ICARUS "
+                              f"reads (up to {FORMAT_VERSION}); upgrade ICARUS, or export "
+                              "the pilot again with this version")
+
+
 def pilot_output(meta: dict, path: Path) -> str:
     """What a pilot file's last layer feeds: ``"linear"`` (files without the key) or
     ``"tanh"`` (a tanh-mean policy); an unknown value is refused."""
@@ -135,6 +154,7 @@ class NumpyPilot:
                 f"{path}: not a readable pilot file ({type(exc).__name__}: {exc}); "
                 "re-export it with `icarus export RUN --format weights`"
             ) from None
+        check_format(self.meta, path)
         if self.meta.get("normalized_obs") and mean is None:
             raise IcarusUserError(
                 f"{path}: the pilot was trained on normalized observations but the file holds "

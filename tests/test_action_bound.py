@@ -166,3 +166,32 @@ def test_action_mean_is_fixed_on_resume_and_refused_with_dagger(tmp_path: Path):
                                  "--quiet"])
     assert result.exit_code != 0
     assert "action_mean = 'tanh'" in str(result.exception) and "'linear'" in str(result.exception)
+
+
+@pytest.mark.parametrize("version, message", [(3, "newer than this ICARUS"),
+                                              ("2", "not a pilot file version"),
+                                              (0, "not a pilot file version")])
+def test_a_pilot_file_of_an_unknown_format_version_is_refused(tmp_path: Path, version,
+                                                               message):
+    """A file from a newer ICARUS (or a broken version field) is refused by the numpy pilot
+    and by the ONNX export alike, not flown as if its layers meant what they used to."""
+    import json
+
+    from icarus.errors import IcarusUserError
+    from icarus.policies.export import _torch_actor, write_pilot_file
+    from icarus.policies.loader import PILOTS_DIR, SHIPPED_PILOTS
+    from icarus.policies.pilots import FORMAT_VERSION, NumpyPilot
+
+    shipped = PILOTS_DIR / SHIPPED_PILOTS["generalist"]
+    with np.load(shipped, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        arrays = {k: data[k] for k in data.files if k != "meta"}
+    assert NumpyPilot(write_pilot_file(tmp_path / "now.npz", meta, arrays)).meta
+    meta["format_version"] = version
+    future = write_pilot_file(tmp_path / "future.npz", meta, arrays)
+    for read in (NumpyPilot, _torch_actor):
+        with pytest.raises(IcarusUserError, match=message) as err:
+            read(future)
+        assert str(future) in str(err.value)
+    if version == 3:
+        assert f"up to {FORMAT_VERSION}" in str(err.value)
