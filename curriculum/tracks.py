@@ -12,7 +12,9 @@ episodes' levels from them (``RaceVecEnv.set_level_weights``). This is the bidir
 learning-progress sampler of Kanitscheider et al. 2021 applied to generator levels, as in
 the procedural-track curricula the generalization issue cites. TensorBoard gets
 ``tracks/level_mix/<k>`` (share of this rollout's episodes), ``tracks/success/<k>`` (slow
-average) and ``tracks/progress/<k>``.
+average) and ``tracks/progress/<k>``. Episodes that replay a failed track (``[tracks]
+replay``) are left out of the averages: they are the level's hardest tracks, drawn again
+on purpose, and would read as a level whose success fell.
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ class LearningProgressCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         for info in self.locals.get("infos", []):
-            if "track_level" in info:
+            if "track_level" in info and not info.get("track_replay", False):
                 self.record(int(info["track_level"]), bool(info.get("success", False)))
         return True
 

@@ -242,6 +242,15 @@ class TracksConfig(BaseModel):
         description="How levels are drawn: uniformly, or by learning progress (levels whose "
         "success is changing, see icarus.curriculum.tracks).",
     )
+    replay: float = Field(
+        0.0, ge=0.0, lt=1.0,
+        description="Share of episodes that fly again a track the pilot recently failed "
+        "(failed-track replay, icarus.tracks.source.GeneratedTracks); 0: off.",
+    )
+    replay_size: int = Field(
+        1024, ge=1, le=1_000_000,
+        description="Failed tracks the replay keeps (the newest; a finished one leaves).",
+    )
     generator: GeneratorConfig = Field(default_factory=GeneratorConfig)
 
     @model_validator(mode="after")
@@ -257,7 +266,8 @@ class TracksConfig(BaseModel):
     def source(self):
         from .tracks.source import GeneratedTracks
 
-        return GeneratedTracks(self.generator, self.seeds, self.levels)
+        return GeneratedTracks(self.generator, self.seeds, self.levels, replay=self.replay,
+                               replay_size=self.replay_size)
 
 
 GENERATED = "generated"  # the [train] track name that trains on [tracks]

@@ -243,6 +243,7 @@ class DroneRacingEnv(VectorEnv):
         self.emit_privileged = False
         self._track_id = np.zeros(n, dtype=np.int64)
         self._track_level = np.zeros(n, dtype=np.int64)
+        self._track_replay = np.zeros(n, dtype=bool)
         self.set_track(track)
         if self.config.observation == "deployable" and self.config.camera.source == "frames":
             from .vision import RenderedCorners  # corners from rendered frames
@@ -440,6 +441,7 @@ class DroneRacingEnv(VectorEnv):
         if not self.track_source.fixed:  # which track each env flew this step
             info["track_id"] = self._track_id.copy()
             info["track_level"] = self._track_level.copy()
+            info["track_replay"] = self._track_replay.copy()
         if self.randomized:  # the draws of the episode each env flew this step
             info["randomization"] = self.randomization()
         obs = self._observe(rpy=rpy)
@@ -449,6 +451,9 @@ class DroneRacingEnv(VectorEnv):
             info["final_obs"] = obs.copy()
             info["_final_obs"] = done.copy()
             ids = np.flatnonzero(done)
+            if not self.track_source.fixed:  # before the new draws: a replay learns from it
+                self.track_source.finished(self._track_id[ids], self._track_level[ids],
+                                           success[ids])
             start = self._reset_envs(ids)
             for field in ("position", "quaternion", "velocity", "angular_velocity"):
                 getattr(self._state, field)[ids] = getattr(start, field)
@@ -571,6 +576,7 @@ class DroneRacingEnv(VectorEnv):
             self.env_tracks[i] = t
         self._track_id[ids] = got.ids
         self._track_level[ids] = got.levels
+        self._track_replay[ids] = got.replayed
 
     def _check_start_trajectory(self, track: Track | None, name: str):
         """The ``start_trajectory`` lap, checked against the track it is to start on: a

@@ -98,6 +98,15 @@ class RaceVecEnv(VecEnv):
         """Difficulty-level probabilities of a generated-track source (the track curriculum)."""
         self.env.track_source.set_level_weights(weights)
 
+    def track_replay_state(self) -> list[list[int]] | None:
+        """A generated-track source's failed-track replay buffer (None for other sources)."""
+        source = self.env.track_source
+        return source.replay_state() if hasattr(source, "replay_state") else None
+
+    def load_track_replay(self, state: list[list[int]]) -> None:
+        """Restore ``track_replay_state`` (a resumed run)."""
+        self.env.track_source.load_replay_state(state)
+
     # --- VecEnv -------------------------------------------------------------------------
 
     def reset(self) -> np.ndarray:
@@ -159,6 +168,7 @@ class RaceVecEnv(VecEnv):
                 if "track_id" in info:  # a track per env: which one, at which level
                     infos[i]["track_id"] = int(info["track_id"][i])
                     infos[i]["track_level"] = int(info["track_level"][i])
+                    infos[i]["track_replay"] = bool(info["track_replay"][i])
                 if "randomization" in info:  # the finished episode's drone and sensor draws
                     infos[i]["randomization"] = {
                         name: value[i].tolist() for name, value in info["randomization"].items()

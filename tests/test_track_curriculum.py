@@ -55,7 +55,7 @@ def generated_run(tmp_path_factory) -> Path:
     text += '\n[env]\n' if "[env]" not in text else ""
     config.write_text(text.replace("[env]\n", '[env]\nobservation = "gate_frame"\n', 1)
                       + '\n[tracks]\nseeds = [0, 300]\nlevels = 3\n'
-                      'sampling = "learning_progress"\n')
+                      'sampling = "learning_progress"\nreplay = 0.5\n')
     out = root / "run"
     _invoke("train", "--steps", "3000", "--out", str(out), "--config", str(config),
             "--seed", "1", "--quiet")
@@ -73,6 +73,9 @@ def test_a_generated_track_run_logs_levels_and_resumes(generated_run: Path) -> N
     state = json.loads(next((generated_run / "checkpoints").glob("step_*/state.json"))
                        .read_text())
     assert len(state["track_levels"]["weights"]) == 3
+    assert {"tracks/replay_share", "tracks/replay_success"} <= tags
+    assert state["track_replay"] and all(0 <= level < 3 and 0 <= seed < 300
+                                         for level, seed in state["track_replay"])
     _invoke("train", "--resume", str(generated_run), "--steps", "4000", "--quiet")
     report = json.loads((generated_run / "eval.json").read_text())
     assert report["episodes"] == 4 and report["train_steps"] >= 4000

@@ -7,7 +7,8 @@ A ``TrackSource`` hands the env a track for every env it (re)starts:
   order), and every later episode draws a track of the list uniformly;
 - ``GeneratedTracks``: every episode a track from the procedural generator
   (``icarus.tracks.generator``), its seed drawn from the source's seed range and its
-  difficulty level from the level weights a curriculum sets.
+  difficulty level from the level weights a curriculum sets; with ``replay`` > 0, a share
+  of the episodes fly again a track the pilot recently failed (failed-track replay).
 
 Draws use the env's own track stream, so they are reproducible and do not move the other
 random sources. Each draw also names the track (``ids``: its index in the list, or its
@@ -34,6 +35,11 @@ class TrackDraw:
     tracks: list[Track]
     ids: np.ndarray  # (k,) int64
     levels: np.ndarray  # (k,) int64
+    replayed: np.ndarray | None = None  # (k,) bool: drawn from the failed-track replay
+
+    def __post_init__(self) -> None:
+        if self.replayed is None:
+            self.replayed = np.zeros(len(self.tracks), dtype=bool)
 
 
 class TrackSource(ABC):
@@ -64,6 +70,12 @@ class TrackSource(ABC):
     @abstractmethod
     def draw(self, count: int, rng: np.random.Generator) -> TrackDraw:
         """Tracks for ``count`` envs that start a new episode."""
+
+    def finished(self, ids: np.ndarray, levels: np.ndarray, success: np.ndarray) -> None:
+        """The outcome of episodes that just ended on tracks of this source (``ids`` and
+        ``levels`` as drawn). A source that learns from them (failed-track replay)
+        overrides this; the others ignore it."""
+        return None
 
 
 class FixedTrack(TrackSource):
@@ -132,10 +144,21 @@ class GeneratedTracks(TrackSource):
     """A new generated track every episode: seed drawn uniformly from ``seeds`` = [lo, hi),
     difficulty level drawn from ``level_weights`` (levels of ``config.level``; the default,
     a single level, is the config itself). Tracks are cached by (level, seed), so a range of
-    a few ten thousand seeds costs each generation (about 3 ms) once."""
+    a few ten thousand seeds costs each generation (about 3 ms) once.
+
+    **Failed-track replay** (``replay`` > 0): the source keeps the (level, seed) of the
+    last ``replay_size`` tracks an episode failed on (``finished``), and each new episode
+    flies one of them, drawn uniformly, with probability ``replay`` (the others draw as
+    above). A replayed track that is finished leaves the buffer; one failed again moves to
+    its newest end; past ``replay_size`` the oldest failure leaves. The pilot so spends
+    more of its training on what it cannot fly yet (the prioritized level replay of Jiang
+    et al. 2021, with failure as the score). With ``replay`` = 0 the draws are the same,
+    number for number, as a source without replay.
+    """
 
     def __init__(self, config=None, seeds: tuple[int, int] = (0, 20_000), levels: int = 1,
-                 level_weights: list[float] | None = None) -> None:
+                 level_weights: list[float] | None = None, replay: float = 0.0,
+                 replay_size: int = 1024) -> None:
         from .generator import GenerationStats, GeneratorConfig
 
         lo, hi = int(seeds[0]), int(seeds[1])
@@ -144,12 +167,21 @@ class GeneratedTracks(TrackSource):
                                   f"got [{lo}, {hi})")
         if levels < 1:
             raise IcarusUserError(f"levels must be at least 1, got {levels}")
+        if not 0.0 <= replay < 1.0:
+            raise IcarusUserError(f"replay = {replay}: the share of episodes that replay a "
+                                  "failed track must be in [0, 1); 0.25, say (0 turns it off)")
+        if replay_size < 1:
+            raise IcarusUserError(f"replay_size = {replay_size}: the failed-track buffer "
+                                  "needs room for at least 1 track; 1024, say")
         self.config = config or GeneratorConfig()
         self.seeds = (lo, hi)
         self.levels = levels
         self.level_configs = [self.config.level(k, levels) for k in range(levels)]
         self.stats = GenerationStats()
         self._cache: dict[tuple[int, int], Track] = {}
+        self.replay = float(replay)
+        self.replay_size = int(replay_size)
+        self._failed: dict[tuple[int, int], None] = {}  # (level, seed), oldest first
         self.set_level_weights(level_weights)
 
     def set_level_weights(self, weights: list[float] | np.ndarray | None) -> None:
@@ -164,7 +196,8 @@ class GeneratedTracks(TrackSource):
     def name(self) -> str:
         lo, hi = self.seeds
         levels = f", {self.levels} levels" if self.levels > 1 else ""
-        return f"generated (seeds {lo}..{hi - 1}{levels})"
+        replay = f", replay {self.replay:g}" if self.replay > 0 else ""
+        return f"generated (seeds {lo}..{hi - 1}{levels}{replay})"
 
     @property
     def max_gates(self) -> int:
@@ -192,8 +225,45 @@ class GeneratedTracks(TrackSource):
         levels = (rng.choice(self.levels, size=count, p=self.level_weights) if self.levels > 1
                   else np.zeros(count, dtype=np.int64))
         seeds = rng.integers(self.seeds[0], self.seeds[1], size=count)
+        replayed = np.zeros(count, dtype=bool)
+        if self.replay > 0 and self._failed:
+            replayed = rng.random(count) < self.replay
+            failed = list(self._failed)
+            for i, j in zip(np.flatnonzero(replayed),
+                            rng.integers(0, len(failed), size=int(replayed.sum())),
+                            strict=True):
+                levels[i], seeds[i] = failed[j]
         tracks = [self.track(int(k), int(s)) for k, s in zip(levels, seeds, strict=True)]
-        return TrackDraw(tracks, seeds.astype(np.int64), np.asarray(levels, dtype=np.int64))
+        return TrackDraw(tracks, seeds.astype(np.int64), np.asarray(levels, dtype=np.int64),
+                         replayed)
+
+    def finished(self, ids: np.ndarray, levels: np.ndarray, success: np.ndarray) -> None:
+        if self.replay <= 0:
+            return
+        for seed, level, ok in zip(np.asarray(ids).tolist(), np.asarray(levels).tolist(),
+                                   np.asarray(success).tolist(), strict=True):
+            key = (int(level), int(seed))
+            self._failed.pop(key, None)
+            if not ok:
+                self._failed[key] = None
+        while len(self._failed) > self.replay_size:
+            del self._failed[next(iter(self._failed))]
+
+    @property
+    def failed_tracks(self) -> list[tuple[int, int]]:
+        """The replay buffer: (level, seed) of the failed tracks, oldest first."""
+        return list(self._failed)
+
+    def replay_state(self) -> list[list[int]]:
+        """The replay buffer for a checkpoint (a resumed run replays the same tracks)."""
+        return [list(key) for key in self._failed]
+
+    def load_replay_state(self, state: list[list[int]]) -> None:
+        """Restore ``replay_state`` (the newest ``replay_size`` entries, should it be smaller
+        now)."""
+        keys = [(int(level), int(seed)) for level, seed in state]
+        keys = [k for k in keys if 0 <= k[0] < self.levels][-self.replay_size:]
+        self._failed = dict.fromkeys(keys)
 
 
 def as_track_source(track: str | Path | Track | list | TrackSource) -> TrackSource:

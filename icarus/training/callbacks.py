@@ -26,7 +26,9 @@ class RaceMetricsCallback(BaseCallback):
     and ``reward/<component>`` (the mean per-episode sum of each component; they
     add up to the mean episode return); with domain randomization
     ``randomize/<field>/mean``, ``/min`` and ``/max`` over the episodes' draws (per-axis
-    fields: over all axes).
+    fields: over all axes); with failed-track replay, ``tracks/replay_share`` (of the
+    episodes, those that replayed a failed track) and ``tracks/replay_success`` (their
+    success rate).
 
     ``recent_success`` and ``recent_gates`` are over the last ``window`` finished episodes,
     across rollouts: what the progress bar shows. One rollout of long episodes can hold a
@@ -64,6 +66,8 @@ class RaceMetricsCallback(BaseCallback):
         self.successes = 0
         self.crashes = 0
         self.gates = 0
+        self.replays = 0
+        self.replay_successes = 0
         self.speeds: list[float] = []
         self.components = dict.fromkeys(COMPONENTS, 0.0)
         self.draws: dict[str, list[float]] = {}
@@ -82,6 +86,9 @@ class RaceMetricsCallback(BaseCallback):
             self.crashes += info["crash_cause"] != "none"
             self.gates += int(info["gates_passed"])
             self._recent.append((bool(info["success"]), int(info["gates_passed"])))
+            if info.get("track_replay"):
+                self.replays += 1
+                self.replay_successes += bool(info["success"])
             if info["speed"] is not None:
                 self.speeds.append(float(info["speed"]))
             for name, value in info["reward_components"].items():
@@ -104,6 +111,9 @@ class RaceMetricsCallback(BaseCallback):
         stats["race/avg_speed_at_gates"] = float(np.mean(self.speeds)) if self.speeds else np.nan
         for name, total in self.components.items():
             stats[f"reward/{name}"] = total / n
+        if self.replays:
+            stats["tracks/replay_share"] = self.replays / n
+            stats["tracks/replay_success"] = self.replay_successes / self.replays
         for name, values in self.draws.items():
             stats[f"randomize/{name}/mean"] = float(np.mean(values))
             stats[f"randomize/{name}/min"] = float(np.min(values))

@@ -88,6 +88,7 @@ class Run:
             "track": self.track_spec(),
             "curriculum": self.curriculum.state_dict() if self.curriculum else None,
             "track_levels": self.track_levels.state_dict() if self.track_levels else None,
+            "track_replay": self.venv.env_method("track_replay_state")[0],
         }
 
     def _write(self, folder: Path, reason: str) -> None:

@@ -127,6 +127,8 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
         merge_csv([previous], previous, max_steps=int(model.num_timesteps))
     model.set_logger(configure(str(out / "tb"), ["tensorboard", "csv"]))
 
+    if state.get("track_replay"):  # the failed tracks the run was replaying
+        venv.env_method("load_track_replay", state["track_replay"])
     metrics = RaceMetricsCallback()
     chain: list[BaseCallback] = [metrics]
     if curriculum is not None:
