@@ -527,30 +527,60 @@ SMOOTH_ABOVE = 50  # points: longer series get a smoothed line over the raw one
 
 def find_event_files(run_dir: Path) -> list[Path]:
     """TensorBoard event files under ``run_dir`` (any depth), oldest first."""
+    run_dir = _run_directory(run_dir)
+    return sorted(p for p in run_dir.rglob("events.out.tfevents.*") if p.is_file())
+
+
+def _run_directory(run_dir: Path) -> Path:
     run_dir = Path(run_dir)
     if not run_dir.exists():
         raise IcarusUserError(f"run directory {run_dir} does not exist")
     if not run_dir.is_dir():
         raise IcarusUserError(f"{run_dir} is not a directory; give the run directory")
-    files = sorted(p for p in run_dir.rglob("events.out.tfevents.*") if p.is_file())
-    if not files:
-        raise IcarusUserError(
-            f"{run_dir}: no TensorBoard event files (events.out.tfevents.*) in it or below; "
-            "give the directory that `icarus train` logged to"
-        )
-    return files
+    return run_dir
+
+
+def _csv_scalars(path: Path, merged: dict[str, dict[int, float]]) -> None:
+    """The rows of an SB3 ``progress*.csv`` into ``merged`` (tag -> step -> value), each at
+    its ``time/total_timesteps``; empty and non-numeric cells are left out."""
+    import csv
+
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            try:
+                step = int(float(row.get("time/total_timesteps") or ""))
+            except ValueError:
+                continue
+            for tag, cell in row.items():
+                if tag is None or tag == "time/total_timesteps" or not cell:
+                    continue
+                try:
+                    merged.setdefault(tag, {})[step] = float(cell)
+                except ValueError:
+                    continue
 
 
 def read_scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Every scalar tag of a run as (steps, values), merged over its event files, by step.
 
     A resumed run writes a new event file; where two files log the same step
-    the later file wins.
+    the later file wins. The run's CSV logs (``progress.csv``, and
+    ``progress-previous.csv`` while a resumed session runs) fill in what no event file
+    holds: a run kept without its event files (they are the larger part) still plots.
     """
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+    files = find_event_files(run_dir)
+    tables = sorted(p for p in Path(run_dir).rglob("progress*.csv") if p.is_file())
+    if not files and not tables:
+        raise IcarusUserError(
+            f"{run_dir}: no TensorBoard event files (events.out.tfevents.*) or progress.csv "
+            "in it or below; give the directory that `icarus train` logged to"
+        )
     merged: dict[str, dict[int, float]] = {}
-    for file in find_event_files(run_dir):
+    for table in tables:  # first: an event file's value wins at a step both log
+        _csv_scalars(table, merged)
+    for file in files:
         acc = EventAccumulator(str(file), size_guidance={"scalars": 0})
         try:
             acc.Reload()

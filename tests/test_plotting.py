@@ -139,11 +139,42 @@ def test_learning_curves_from_event_files(tmp_path):
     _check_image(out, "PNG", width=1200)
 
 
+def test_learning_curves_from_progress_csv_alone_and_events_win_where_both_log(tmp_path):
+    """A run kept without its event files (benchmarks/generalist-tanh-run) plots from its
+    progress CSVs; where an event file logs the same step, its value is the one read."""
+    import csv
+
+    run = tmp_path / "kept"
+    (run / "tb").mkdir(parents=True)
+    tags = ["time/total_timesteps", "rollout/success_rate", "race/avg_speed_at_gates",
+            "race/crash_rate", "rollout/ep_rew_mean", "race/gates_passed_mean"]
+    for name, steps in (("progress-previous.csv", range(0, 30)),
+                        ("progress.csv", range(30, 60))):
+        with open(run / "tb" / name, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(tags)
+            for k in steps:  # a gap: no speed before the first gate passage
+                writer.writerow([1000 * k, k / 60, "" if k < 5 else 7.0 + np.sin(k),
+                                 1 - k / 60, 10 * np.cos(k / 9), k / 10])
+    scalars = read_scalars(run)
+    steps, values = scalars["rollout/success_rate"]
+    assert len(steps) == 60 and steps[-1] == 59_000 and values[59] == pytest.approx(59 / 60)
+    assert len(scalars["race/avg_speed_at_gates"][0]) == 55
+    assert "time/total_timesteps" not in scalars
+    _check_image(plot_learning_curves(run, tmp_path / "kept.png"), "PNG", width=1200)
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(run / "tb"))
+    writer.add_scalar("rollout/success_rate", 0.5, 59_000)
+    writer.close()
+    assert read_scalars(run)["rollout/success_rate"][1][59] == 0.5
+
+
 def test_learning_curves_errors(tmp_path):
     with pytest.raises(IcarusUserError, match="does not exist"):
         plot_learning_curves(tmp_path / "nope", tmp_path / "x.png")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(IcarusUserError, match="no TensorBoard event files"):
+    with pytest.raises(IcarusUserError, match="no TensorBoard event files .* or progress.csv"):
         plot_learning_curves(tmp_path / "empty", tmp_path / "x.png")
     proc = subprocess.run([sys.executable, "-m", "icarus.cli", "plot", str(tmp_path / "empty")],
                           capture_output=True, text=True, timeout=120)
