@@ -54,6 +54,25 @@ def test_progress_bar_shows_the_window():
     assert bar._description() == "success 33% gates 1.67 (last 3 episodes)"
 
 
+def test_a_promotion_starts_the_window_afresh():
+    """After a curriculum promotion the bar's rate is over the new stage's episodes only."""
+    metrics = _metrics(window=10)
+    curriculum = SimpleNamespace(stage=0, track="straight-3")
+    bar = ProgressCallback(100, metrics, curriculum)
+    bar.model = SimpleNamespace(num_timesteps=0)
+    bar._progress, bar._task, bar._t0, bar._s0 = SimpleNamespace(update=lambda *a, **k: None), \
+        0, 0.0, 0
+    _finish(metrics, [(True, 3), (True, 3)])
+    bar._on_rollout_end()
+    assert metrics.recent_episodes == 2  # no promotion: the window keeps them
+    curriculum.stage, curriculum.track = 1, "straight-5"
+    bar._on_rollout_end()
+    assert metrics.recent_episodes == 0 and bar._description() == "stage 1 straight-5"
+    _finish(metrics, [(False, 1)])
+    bar._on_rollout_end()
+    assert bar._description() == "stage 1 straight-5 success 0% gates 1.00 (last 1 episodes)"
+
+
 def test_window_must_hold_an_episode():
     with pytest.raises(ValueError, match="window = 0"):
         RaceMetricsCallback(window=0)

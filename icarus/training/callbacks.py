@@ -61,6 +61,11 @@ class RaceMetricsCallback(BaseCallback):
             return float("nan")
         return sum(g for _, g in self._recent) / len(self._recent)
 
+    def clear_recent(self) -> None:
+        """Empty the recent-episode window (a curriculum promotion: the episodes of the
+        stage before say nothing of the new one)."""
+        self._recent.clear()
+
     def _reset(self) -> None:
         self.episodes = 0
         self.successes = 0
@@ -125,7 +130,8 @@ class RaceMetricsCallback(BaseCallback):
 
 
 class ProgressCallback(BaseCallback):
-    """A rich progress bar with steps/s and ETA; shows stage and recent success."""
+    """A rich progress bar with steps/s and ETA; shows stage and recent success (over the
+    episodes since the last curriculum promotion, at most the metrics' window)."""
 
     def __init__(self, total_steps: int, metrics: RaceMetricsCallback,
                  curriculum: Any | None = None) -> None:
@@ -135,6 +141,7 @@ class ProgressCallback(BaseCallback):
         self.curriculum = curriculum
         self._progress = None
         self._task = None
+        self._stage = curriculum.stage if curriculum is not None else None
 
     def _on_training_start(self) -> None:
         from rich.progress import (
@@ -176,6 +183,9 @@ class ProgressCallback(BaseCallback):
         return True
 
     def _on_rollout_end(self) -> None:
+        if self.curriculum is not None and self.curriculum.stage != self._stage:
+            self._stage = self.curriculum.stage  # promoted in this rollout
+            self.metrics.clear_recent()
         elapsed = max(time.time() - self._t0, 1e-9)
         rate = (self.num_timesteps - self._s0) / elapsed
         self._progress.update(self._task, completed=self.num_timesteps, rate=f"{rate:,.0f}",
