@@ -104,8 +104,11 @@ class RaceVecEnv(VecEnv):
         return source.replay_state() if hasattr(source, "replay_state") else None
 
     def load_track_replay(self, state: list[list[int]]) -> None:
-        """Restore ``track_replay_state`` (a resumed run)."""
-        self.env.track_source.load_replay_state(state)
+        """Restore ``track_replay_state`` (a resumed run; a source without replay has
+        nothing to restore)."""
+        source = self.env.track_source
+        if hasattr(source, "load_replay_state"):
+            source.load_replay_state(state)
 
     # --- VecEnv -------------------------------------------------------------------------
 
