@@ -463,15 +463,16 @@ def eval_cmd(
 
         best["comparison"] = report["optimal"] = optimal_comparison(results, best["meta"])
     if many:
-        from .evaluation import gate_analysis, track_analysis
+        from .evaluation import gate_analysis, per_track, track_analysis
         from .tracks.generator import gate_features, track_features
 
+        ids = [seed + k for k in range(count)]
         report["tracks"] = {k: v for k, v in many.items() if k != "tracks"}
         report["track_analysis"] = track_analysis(
-            results, [track_features(t) for t in many["tracks"]],
-            [seed + k for k in range(count)])
+            results, [track_features(t) for t in many["tracks"]], ids)
         report["gate_analysis"] = gate_analysis(
             results, [gate_features(t) for t in many["tracks"]])
+        report["per_track"] = per_track(results, ids)
     if json_out is not None:
         write_report(report, json_out)
     if not quiet:

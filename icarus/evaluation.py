@@ -264,6 +264,19 @@ def gate_analysis(results: list[EpisodeResult], gate_features: list[list[dict[st
             "features": _by_quartile(rows, ~lost_arr)}
 
 
+def per_track(results: list[EpisodeResult], ids: list[int]) -> dict[str, list]:
+    """Each track's outcome, as columns (one entry per track, in evaluation order):
+    ``track`` (its id, the generator seed), ``success``, ``gates_passed``, ``gates_to_pass``
+    and ``crash_cause``. Two evaluations of the same tracks and seed pair up row by row
+    (``benchmarks/compare_evals.py``): a paired difference is far less noisy than two
+    success rates."""
+    return {"track": [int(i) for i in ids],
+            "success": [bool(r.success) for r in results],
+            "gates_passed": [int(r.gates_passed) for r in results],
+            "gates_to_pass": [int(r.gates_to_pass) for r in results],
+            "crash_cause": [str(r.crash_cause) for r in results]}
+
+
 def track_analysis(results: list[EpisodeResult], features: list[dict[str, float]],
                    ids: list[int], worst: int = 10) -> dict[str, Any]:
     """What the failed tracks share, for an evaluation over many tracks (one episode each).

@@ -101,3 +101,9 @@ def test_many_track_eval_refuses_training_seeds_and_reports_features(generated_r
     assert gates["attempts"] == round(report["metrics"]["avg_gates_passed"] * 6) + failed
     assert gates["losses"] == failed
     assert {"leg_m", "turn_in_deg", "size_m", "split_s"} <= set(gates["features"])
+    rows = report["per_track"]
+    assert rows["track"] == list(range(1_000_000, 1_000_006))
+    assert sum(rows["success"]) == 6 - failed
+    assert np.mean(rows["gates_passed"]) == pytest.approx(report["metrics"]["avg_gates_passed"])
+    assert all(c == "none" for c, ok in zip(rows["crash_cause"], rows["success"], strict=True)
+               if ok)
