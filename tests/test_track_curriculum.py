@@ -73,7 +73,7 @@ def test_a_generated_track_run_logs_levels_and_resumes(generated_run: Path) -> N
     state = json.loads(next((generated_run / "checkpoints").glob("step_*/state.json"))
                        .read_text())
     assert len(state["track_levels"]["weights"]) == 3
-    assert {"tracks/replay_share", "tracks/replay_success"} <= tags
+    assert {"tracks/replay_share", "tracks/replay_success", "tracks/replay_buffer"} <= tags
     assert state["track_replay"] and all(0 <= level < 3 and 0 <= seed < 300
                                          for level, seed in state["track_replay"])
     _invoke("train", "--resume", str(generated_run), "--steps", "4000", "--quiet")

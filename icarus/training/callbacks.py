@@ -27,8 +27,8 @@ class RaceMetricsCallback(BaseCallback):
     add up to the mean episode return); with domain randomization
     ``randomize/<field>/mean``, ``/min`` and ``/max`` over the episodes' draws (per-axis
     fields: over all axes); with failed-track replay, ``tracks/replay_share`` (of the
-    episodes, those that replayed a failed track) and ``tracks/replay_success`` (their
-    success rate).
+    episodes, those that replayed a failed track), ``tracks/replay_success`` (their
+    success rate) and ``tracks/replay_buffer`` (the failed tracks it holds).
 
     ``recent_success`` and ``recent_gates`` are over the last ``window`` finished episodes,
     across rollouts: what the progress bar shows. One rollout of long episodes can hold a
@@ -119,6 +119,10 @@ class RaceMetricsCallback(BaseCallback):
         if self.replays:
             stats["tracks/replay_share"] = self.replays / n
             stats["tracks/replay_success"] = self.replay_successes / self.replays
+            env = getattr(self, "training_env", None)
+            buffer = env.env_method("track_replay_state")[0] if env is not None else None
+            if buffer is not None:
+                stats["tracks/replay_buffer"] = float(len(buffer))
         for name, values in self.draws.items():
             stats[f"randomize/{name}/mean"] = float(np.mean(values))
             stats[f"randomize/{name}/min"] = float(np.min(values))
