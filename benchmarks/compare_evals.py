@@ -58,10 +58,9 @@ def main() -> None:
                 raise ValueError(f"{path} has no per_track columns: evaluate with "
                                  "`icarus eval --tracks generated ... --json FILE`")
             reports.append(report)
-        result = paired(*reports)
+        r = paired(*reports)
     except (OSError, json.JSONDecodeError, ValueError) as exc:
         sys.exit(f"error: {exc}")
-    r = result
     print(f"{r['tracks']} tracks: both {r['both']}, {args.a.name} only {r['a_only']}, "
           f"{args.b.name} only {r['b_only']}, neither {r['neither']}")
     print(f"success {r['success_a_pct']:.1f} % -> {r['success_b_pct']:.1f} % "

@@ -5,7 +5,7 @@
 
 RUN is a run directory (its TensorBoard event files and its tb/progress*.csv, merged by
 icarus.plotting.read_scalars). One row per bin [k * bin, (k + 1) * bin) that holds a
-logged value: the bin's first step, the number of values and each tag's mean.
+logged value: the bin's first step (millions) and each tag's mean over the bin.
 """
 
 from __future__ import annotations
@@ -17,15 +17,11 @@ from pathlib import Path
 import numpy as np
 
 
-def binned(steps: np.ndarray, values: np.ndarray, width: int) -> dict[int, tuple[int, float]]:
-    """Bin start -> (count, mean) of the finite values, for the bins that hold any."""
+def binned(steps: np.ndarray, values: np.ndarray, width: int) -> dict[int, float]:
+    """Bin start -> mean of the finite values, for the bins that hold any."""
     keep = np.isfinite(values)
-    steps, values = steps[keep], values[keep]
-    out: dict[int, tuple[int, float]] = {}
-    for k in np.unique(steps // width):
-        inside = steps // width == k
-        out[int(k) * width] = (int(inside.sum()), float(values[inside].mean()))
-    return out
+    bins, values = steps[keep] // width, values[keep]
+    return {int(k) * width: float(values[bins == k].mean()) for k in np.unique(bins)}
 
 
 def main() -> None:
@@ -58,7 +54,7 @@ def main() -> None:
     for start in starts:
         if start + width <= args.from_step:
             continue
-        cells = [f"{columns[t][start][1]:.3f}" if start in columns[t] else "" for t in tags]
+        cells = [f"{columns[t][start]:.3f}" if start in columns[t] else "" for t in tags]
         print(f"{start / 1e6:.1f}\t" + "\t".join(cells))
 
 

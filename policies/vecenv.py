@@ -101,7 +101,8 @@ class RaceVecEnv(VecEnv):
     def track_replay_state(self) -> list[list[int]] | None:
         """A generated-track source's failed-track replay buffer (None for other sources)."""
         source = self.env.track_source
-        return source.replay_state() if hasattr(source, "replay_state") else None
+        return ([list(key) for key in source.failed_tracks] if hasattr(source, "failed_tracks")
+                else None)
 
     def load_track_replay(self, state: list[list[int]]) -> None:
         """Restore ``track_replay_state`` (a resumed run; a source without replay has

@@ -52,7 +52,7 @@ def test_draws_replay_the_failed_tracks_at_the_replay_share():
     assert replayed == {(0, 7), (1, 9)}
     i = int(np.flatnonzero(got.replayed)[0])
     assert got.tracks[i] is source.track(int(got.levels[i]), int(got.ids[i]))
-    assert not got.replayed[:0].any() and got.replayed.dtype == bool
+    assert got.replayed.dtype == bool
 
 
 def test_without_replay_the_draws_are_those_of_a_source_without_it():

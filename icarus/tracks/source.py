@@ -251,16 +251,13 @@ class GeneratedTracks(TrackSource):
 
     @property
     def failed_tracks(self) -> list[tuple[int, int]]:
-        """The replay buffer: (level, seed) of the failed tracks, oldest first."""
+        """The replay buffer: (level, seed) of the failed tracks, oldest first (a checkpoint
+        saves it, so a resumed run replays the same tracks)."""
         return list(self._failed)
 
-    def replay_state(self) -> list[list[int]]:
-        """The replay buffer for a checkpoint (a resumed run replays the same tracks)."""
-        return [list(key) for key in self._failed]
-
     def load_replay_state(self, state: list[list[int]]) -> None:
-        """Restore ``replay_state`` (the newest ``replay_size`` entries, should it be smaller
-        now)."""
+        """Restore ``failed_tracks`` from a checkpoint (the newest ``replay_size`` entries,
+        should it be smaller now)."""
         keys = [(int(level), int(seed)) for level, seed in state]
         keys = [k for k in keys if 0 <= k[0] < self.levels][-self.replay_size:]
         self._failed = dict.fromkeys(keys)
