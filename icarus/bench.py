@@ -63,28 +63,39 @@ def _machine() -> dict[str, Any]:
     }
 
 
-def provenance(command: str | None = None) -> dict[str, Any]:
-    """The command line (default: this ``icarus`` invocation) and the code (git commit,
-    '+dirty' with uncommitted changes to tracked code: the benchmark outputs under
-    benchmarks/results/ and docs/img/ do not count) of a measurement."""
+def provenance(command: str | None = None, root: str | None = None) -> dict[str, Any]:
+    """The command line (default: this ``icarus`` invocation) and the code of a measurement.
+
+    ``commit`` is the short hash of HEAD; ``clean`` says whether the tracked code matched it
+    (the benchmark outputs under benchmarks/results/ and docs/img/, and docs/results.md, do
+    not count). A result measured on uncommitted code is written with ``clean: false`` and a
+    warning on stderr: nothing in docs/ may cite it (``tests/test_figures.py`` refuses), so
+    re-run it on a committed tree before quoting it. ``root``: the repository (default:
+    the one this package is in)."""
     import shlex
     import subprocess
     import sys
 
     if command is None:
         command = "icarus " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if root is None:
+        root = os.path.join(os.path.dirname(__file__), "..")
     try:
-        root = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, timeout=10, cwd=os.path.dirname(__file__))
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10, cwd=root)
         # only code counts: the benchmarks' own outputs are tracked files too
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
                                 ".", ":!benchmarks/results", ":!docs/img", ":!docs/results.md"],
-                               capture_output=True, text=True, timeout=10,
-                               cwd=os.path.join(os.path.dirname(__file__), ".."))
-        commit = root.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+                               capture_output=True, text=True, timeout=10, cwd=root)
+        commit = head.stdout.strip() if head.returncode == 0 else ""
+        clean = bool(commit) and dirty.returncode == 0 and not dirty.stdout.strip()
     except (OSError, subprocess.SubprocessError):
-        commit = "unknown"
-    return {"command": command, "commit": commit or "unknown"}
+        commit, clean = "", False
+    if not clean:
+        print("warning: the code differs from a commit (or git is unavailable): this result "
+              "is marked clean=false and may not be cited; commit and re-run to quote it",
+              file=sys.stderr)
+    return {"command": command, "commit": commit or "unknown", "clean": clean}
 
 
 def _timed_rate(step_block: Callable[[], int], min_time: float, repeats: int) -> float:

@@ -4,10 +4,10 @@ import json
 
 from typer.testing import CliRunner
 
-from icarus.cli import app
-
 
 def test_bench_writes_valid_json(tmp_path):
+    from icarus.cli import app
+
     out, png = tmp_path / "bench.json", tmp_path / "scaling.png"
     result = CliRunner().invoke(app, [
         "bench", "--backend", "mujoco", "--num-envs", "1", "--num-envs", "4", "--no-sb3",
@@ -29,6 +29,8 @@ def test_bench_writes_valid_json(tmp_path):
 
 
 def test_bench_flies_the_given_drone(tmp_path):
+    from icarus.cli import app
+
     out = tmp_path / "bench.json"
     result = CliRunner().invoke(app, [
         "bench", "--backend", "pybullet", "--num-envs", "1", "--no-sb3", "--no-drone-cost",
@@ -49,7 +51,8 @@ def test_bench_sb3_part_shape():
 
 
 def test_every_recorded_result_names_its_command_and_commit():
-    """docs/results.md quotes benchmarks/results/*.json: each says how to reproduce it."""
+    """docs/results.md quotes benchmarks/results/*.json: each says how to reproduce it, the
+    commit (a bare hash: no '+dirty') and whether the code matched it (``clean``)."""
     import re
     from pathlib import Path
 
@@ -58,7 +61,8 @@ def test_every_recorded_result_names_its_command_and_commit():
     for path in results:
         data = json.loads(path.read_text())
         assert data.get("command", "").startswith(("icarus ", "python benchmarks/")), path.name
-        assert re.fullmatch(r"[0-9a-f]{7,40}(\+dirty)?", data.get("commit", "")), path.name
+        assert re.fullmatch(r"[0-9a-f]{7,40}", data.get("commit", "")), path.name
+        assert isinstance(data.get("clean"), bool), path.name
 
 
 def test_provenance_names_the_command_and_the_code():
@@ -66,4 +70,29 @@ def test_provenance_names_the_command_and_the_code():
 
     record = provenance("python benchmarks/learning.py hover --seed 0")
     assert record["command"] == "python benchmarks/learning.py hover --seed 0"
-    assert record["commit"] != ""
+    assert record["commit"] != "" and "+" not in record["commit"]
+    assert isinstance(record["clean"], bool)
+
+
+def test_provenance_marks_uncommitted_code(tmp_path, capsys):
+    """A tree with an edited tracked file gives clean=false (and a warning); committed, true."""
+    import subprocess
+
+    from icarus.bench import provenance
+
+    repo = tmp_path / "repo"
+    (repo / "icarus").mkdir(parents=True)
+    (repo / "icarus" / "code.py").write_text("x = 1\n")
+
+    def git(*args):
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo,
+                       check=True, capture_output=True)
+
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-q", "-m", "init")
+    assert provenance("icarus x", root=str(repo))["clean"] is True
+    (repo / "icarus" / "code.py").write_text("x = 2\n")
+    record = provenance("icarus x", root=str(repo))
+    assert record["clean"] is False and "+" not in record["commit"]
+    assert "clean=false" in capsys.readouterr().err
