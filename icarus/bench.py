@@ -314,8 +314,7 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
                     if progress:
                         progress(f"{backend:<9} {mode:<8} n={n:<4} {physics_hz}/{control_hz} Hz: "
                                  f"{value:>9,.0f} env-steps/s")
-    report: dict[str, Any] = {"machine": _machine(), "drone": drone.name, "results": results,
-                              "reference_gym_pybullet_drones": GYM_PYBULLET_DRONES_REFERENCE}
+    report: dict[str, Any] = {"machine": _machine(), "drone": drone.name, "results": results}
     if drone_cost:
         cost_backend = "mujoco" if "mujoco" in backends else backends[0]
         full = drone if drone.effects() else AIGP
@@ -346,22 +345,9 @@ def find(report: dict[str, Any], backend: str, num_envs: int, mode: str,
     return None
 
 
-#: An external reference, NOT measured by this bench (gym-pybullet-drones is not one of its
-#: dependencies): HoverAviary runs of gym-pybullet-drones on this kind of machine (2 cores,
-#: 240 Hz physics / 30 Hz control) gave 1,400-2,500 env-steps/s in different runs
-#: (measured by the project's developers, 2026-12). It is drawn in the scaling plot for
-#: orientation and never enters a measured ratio.
-GYM_PYBULLET_DRONES_REFERENCE = {
-    "env_steps_per_s": (1400.0, 2500.0),
-    "what": "gym-pybullet-drones HoverAviary, 240 Hz physics / 30 Hz control, 2 cores",
-    "source": "runs by the ICARUS developers on the development machine type, 2026-12; "
-              "not measured by icarus bench",
-}
-
-
 def targets(report: dict[str, Any]) -> list[tuple[str, float | None, float, bool]]:
     """(what, measured ratio, target ratio, met) for the targets: ratios of figures measured
-    in this one run only (the gym-pybullet-drones figure is a reference, not a measurement)."""
+    in this one run only (figures of other projects live in docs/results.md, not here)."""
     out = []
     mj = find(report, "mujoco", 256, "batched", 240, 30)
     mj_loop = find(report, "mujoco", 256, "per_env", 240, 30)
@@ -408,10 +394,6 @@ def plot_scaling(report: dict[str, Any], path) -> None:
                     ax.plot([r["num_envs"] for r in rows],
                             [1e6 / r["env_steps_per_s"] for r in rows], style,
                             label=f"{backend} {mode.replace('_', '-')}")
-        for rate in GYM_PYBULLET_DRONES_REFERENCE["env_steps_per_s"]:
-            ax.axhline(1e6 / rate, color="grey", lw=0.8, ls=":")
-        ax.plot([], [], color="grey", lw=0.8, ls=":",
-                label="gym-pybullet-drones HoverAviary (reference, not measured here)")
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         ax.set_xlabel("num_envs (drones)")

@@ -15,6 +15,10 @@ def test_bench_writes_valid_json(tmp_path):
     assert result.exit_code == 0, result.stdout
     report = json.loads(out.read_text())
     assert {"cpu", "cores", "python"} <= set(report["machine"])
+    # measurements only: figures of other projects live in docs/results.md
+    assert set(report) == {"machine", "drone", "results", "drone_cost", "peak_memory_mb",
+                           "command", "commit", "clean"}
+    assert "gym-pybullet-drones" not in result.stdout
     rows = report["results"]
     assert len(rows) == 2 * 2 * 2  # num_envs x modes x rate settings
     for row in rows:
