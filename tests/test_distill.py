@@ -107,6 +107,38 @@ def test_a_distilled_student_flies_its_teachers_course(tmp_path):
     assert fly(untrained) == 0.0
 
 
+def test_each_episode_of_a_rollout_starts_with_an_empty_history(tmp_path, monkeypatch):
+    """Short episodes (0.3 s) restart inside every rollout: the history a student reads at
+    an episode's first step holds no observation of the episode before (zeros), and the
+    next steps stack the new episode's observations only."""
+    from icarus.training import distill as distill_module
+
+    seen = []
+    real_add = distill_module.Dataset.add
+
+    def add(self, obs, act, first, h0):
+        seen.append((obs.copy(), first.copy()))
+        return real_add(self, obs, act, first, h0)
+
+    monkeypatch.setattr(distill_module.Dataset, "add", add)
+    config = _recipe(tmp_path, env={"episode_time": 0.3},
+                     train={"num_envs": 8, "checkpoint_every": 100_000},
+                     distill={"history": 3, "updates": 2})
+    result = _train("--config", config, "--steps", 1024, "--out", tmp_path / "run")
+    assert result.exit_code == 0, result.output
+    obs = np.concatenate([o for o, _ in seen])  # (T, N, 3 D)
+    first = np.concatenate([f for _, f in seen])  # (T, N)
+    size = obs.shape[2] // 3
+    restarts = first.copy()
+    restarts[0] = False  # the run's start: zeros anyway
+    assert restarts.sum() >= 8, "no episode restarted inside a rollout"
+    np.testing.assert_array_equal(obs[first][:, size:], 0.0)
+    t, n = np.nonzero(restarts[:-2])
+    keep = ~first[t + 1, n]  # the episode's second step: this one's and the first's only
+    np.testing.assert_array_equal(obs[t + 1, n][keep][:, size:2 * size], obs[t, n][keep][:, :size])
+    np.testing.assert_array_equal(obs[t + 1, n][keep][:, 2 * size:], 0.0)
+
+
 def test_a_resumed_distillation_continues_from_its_checkpoint(tmp_path):
     config = _recipe(tmp_path)
     out = tmp_path / "run"

@@ -22,16 +22,25 @@ and exits with 130 for SIGINT, 143 for SIGTERM). ``--resume`` checks the newest 
 files before loading (``state.json`` parses, ``model.zip`` passes its CRCs,
 ``vecnormalize.pkl`` unpickles); a damaged one is reported on stderr, moved
 aside to ``checkpoints/.corrupt-step_N`` and the previous one is used.
-Leftover ``.tmp-*`` / ``.old-*`` folders of a killed write are removed.
+A killed write leaves ``.tmp-*`` / ``.old-*`` folders: on resume a complete one (by the
+same checks) is promoted into place, the others are removed (``RunDirectory``).
 """
 
 
-from .checkpoints import CHECKPOINT_PREFIX, PARTIAL_PREFIXES, Run, checkpoint_problem
+from .checkpoints import (
+    CHECKPOINT_PREFIX,
+    PARTIAL_PREFIXES,
+    Run,
+    RunDirectory,
+    checkpoint_problem,
+    student_checkpoint_problem,
+)
 from .loop import evaluate_run, train
 from .resume import load_resume_config, prepare_out_dir
 from .signals import TrainingInterrupted
 
 __all__ = [
-    "CHECKPOINT_PREFIX", "PARTIAL_PREFIXES", "Run", "TrainingInterrupted", "checkpoint_problem",
-    "evaluate_run", "load_resume_config", "prepare_out_dir", "train",
+    "CHECKPOINT_PREFIX", "PARTIAL_PREFIXES", "Run", "RunDirectory", "TrainingInterrupted",
+    "checkpoint_problem", "evaluate_run", "load_resume_config", "prepare_out_dir",
+    "student_checkpoint_problem", "train",
 ]

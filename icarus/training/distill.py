@@ -48,10 +48,16 @@ import numpy as np
 from ..config import GENERATED, RunConfig
 from ..errors import IcarusUserError
 from ..observation import STATE_OBSERVATIONS
-from .checkpoints import CHECKPOINT_PREFIX, _fsync_folder, pilot_meta
+from .checkpoints import RunDirectory, pilot_meta, student_checkpoint_problem
 from .csvlog import merge_csv
 from .resume import prepare_out_dir
-from .signals import Terminated, TrainingInterrupted, raise_terminated, signal_handlers
+from .signals import (
+    Terminated,
+    TrainingInterrupted,
+    raise_terminated,
+    signal_handlers,
+    signals_ignored,
+)
 
 TEACHER_OBSERVATIONS = STATE_OBSERVATIONS
 
@@ -249,8 +255,9 @@ def distill(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fa
     run = DistillRun(config=config, out=out)
     checkpoint = None
     state: dict[str, Any] = {}
+    directory = RunDirectory(out, student_checkpoint_problem)
     if resume:
-        checkpoint, state = _newest_checkpoint(out)
+        checkpoint, state = directory.resume_checkpoint()
     else:
         prepare_out_dir(out)
     (out / "config.toml").write_text(config.to_toml())
@@ -324,25 +331,21 @@ def distill(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fa
         optimizer.step()
         return float(loss.detach())
 
-    def save(folder: Path, reason: str) -> Path:
-        tmp = folder.with_name(f".tmp-{folder.name}-{os.getpid()}")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        torch.save({"student": parameters.state_dict(), "optimizer": optimizer.state_dict()},
-                   tmp / "student.pt")
-        write_pilot(student, stats, tmp / "pilot.npz",
-                    pilot_meta(config, t.track, trained_on, steps)
-                    | {"method": "dagger", "teacher": d.teacher, "history": d.history,
-                       "history_stride": d.history_stride})
-        wall = run.wall_time + (time.time() - t0)
-        (tmp / "state.json").write_text(json.dumps({
-            "num_timesteps": steps, "iteration": iteration, "beta": beta, "reason": reason,
-            "wall_time": wall, "track": t.track, "stats": stats.state_dict()}, indent=2) + "\n")
-        _fsync_folder(tmp)
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.replace(folder)
-        return folder
+    def fill(reason: str):
+        """What a DAgger checkpoint folder holds: network and optimizer, pilot, state."""
+        def write(tmp: Path) -> None:
+            torch.save({"student": parameters.state_dict(),
+                        "optimizer": optimizer.state_dict()}, tmp / "student.pt")
+            write_pilot(student, stats, tmp / "pilot.npz",
+                        pilot_meta(config, t.track, trained_on, steps)
+                        | {"method": "dagger", "teacher": d.teacher, "history": d.history,
+                           "history_stride": d.history_stride})
+            wall = run.wall_time + (time.time() - t0)
+            (tmp / "state.json").write_text(json.dumps({
+                "num_timesteps": steps, "iteration": iteration, "beta": beta,
+                "reason": reason, "wall_time": wall, "track": t.track,
+                "stats": stats.state_dict()}, indent=2) + "\n")
+        return write
 
     obs = env.reset(seed=t.seed + steps)[0] if resume else env.reset(seed=t.seed)[0]
     student_only = np.ones(t.num_envs, dtype=bool)  # episodes the student flew alone
@@ -414,14 +417,14 @@ def distill(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fa
                           f"({alone})  {wall:.0f} s", flush=True)
                 beta *= d.beta_decay
                 if steps >= next_checkpoint:
-                    save(out / "checkpoints" / f"{CHECKPOINT_PREFIX}{steps:010d}", "periodic")
-                    _prune(out / "checkpoints", t.keep_checkpoints)
+                    directory.save_checkpoint(steps, fill("periodic"), t.keep_checkpoints)
                     next_checkpoint += t.checkpoint_every
     except KeyboardInterrupt as exc:
         if isinstance(exc, Terminated):
             signum = signal.SIGTERM
-        interrupted = save(out / "checkpoints" / f"{CHECKPOINT_PREFIX}{steps:010d}",
-                           "interrupt")
+        with signals_ignored():
+            interrupted = directory.save_checkpoint(steps, fill("interrupt"),
+                                                    t.keep_checkpoints)
     finally:
         logger.close()
         if previous.is_file():
@@ -430,40 +433,11 @@ def distill(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fa
         env.close()
     if interrupted is not None:
         raise TrainingInterrupted(interrupted, steps, out, signum)
-    folder = save(out / "final", "final")
-    shutil.copyfile(folder / "pilot.npz", out / "pilot.npz")
+    with signals_ignored():  # a Ctrl-C now would leave the run without its pilot
+        folder = directory.write(directory.final_dir, fill("final"))
+        tmp = out / f".pilot-{os.getpid()}.npz"
+        shutil.copyfile(folder / "pilot.npz", tmp)
+        tmp.replace(out / "pilot.npz")
     run.steps = steps
     run.wall_time += time.time() - t0
     return run
-
-
-def _prune(folder: Path, keep: int) -> None:
-    found = sorted((p for p in folder.iterdir() if p.name.startswith(CHECKPOINT_PREFIX)),
-                   key=lambda p: int(p.name.removeprefix(CHECKPOINT_PREFIX)))
-    for old in found[:-keep]:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def _newest_checkpoint(out: Path) -> tuple[Path, dict[str, Any]]:
-    """The newest checkpoint (or ``final/``) of a DAgger run and its state."""
-    candidates = []
-    folder = out / "checkpoints"
-    if folder.is_dir():
-        candidates += [p for p in folder.iterdir() if p.name.startswith(CHECKPOINT_PREFIX)]
-    if (out / "final").is_dir():
-        candidates.append(out / "final")
-    best: tuple[int, Path, dict[str, Any]] | None = None
-    for p in candidates:
-        try:
-            state = json.loads((p / "state.json").read_text())
-            if not (p / "student.pt").is_file():
-                raise FileNotFoundError("student.pt")
-        except (OSError, ValueError) as exc:
-            print(f"warning: checkpoint {p}: unreadable ({exc}); skipped", flush=True)
-            continue
-        if best is None or state["num_timesteps"] > best[0]:
-            best = (int(state["num_timesteps"]), p, state)
-    if best is None:
-        raise IcarusUserError(f"--resume {out}: no DAgger checkpoint there (checkpoints/"
-                              "step_N/ with student.pt and state.json)")
-    return best[1], best[2]

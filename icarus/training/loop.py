@@ -175,7 +175,8 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
             previous.unlink()
     if interrupted is not None:
         raise TrainingInterrupted(interrupted, int(model.num_timesteps), out, signum)
-    run.save_final()
+    with signals_ignored():  # a Ctrl-C now would leave final/ and pilot.npz out of step
+        run.save_final()
     return run
 
 
