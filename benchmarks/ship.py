@@ -2,9 +2,10 @@
 
     python benchmarks/ship.py RUN NAME --command "icarus train --config ... --out RUN"
 
-Writes policies/pretrained/NAME.npz from RUN/pilot.npz with the command that trained it
-and the env settings its evaluation uses (the run's episode time and drone preset; laps
-start from the track's start pose). Add NAME to ``SHIPPED_PILOTS`` in
+Writes policies/pretrained/NAME.npz from RUN/pilot.npz with the command that trained it,
+the run's stages (RUN/stages/: each session's settings and the steps it ran, recorded by
+training) and the env settings its evaluation uses (the run's episode time and drone
+preset; laps start from the track's start pose). Add NAME to ``SHIPPED_PILOTS`` in
 policies/loader.py so `icarus pilots` lists it and `icarus eval --policy NAME` flies it;
 its figures go in docs/results.md.
 """
@@ -38,6 +39,11 @@ def main() -> None:
             raise IcarusUserError(f"{args.run}: no config.toml; give a run directory")
         env = tomllib.loads(config.read_text()).get("env", {})
         extra = {"intended_for": args.intended_for} if args.intended_for else {}
+        from icarus.training.stages import stage_summary
+
+        stages = stage_summary(args.run)
+        if stages:  # each session's settings, from the run directory (not typed by hand)
+            extra["stages"] = stages
         out = ship_pilot(args.run / "pilot.npz", PILOTS_DIR / f"{args.name}.npz", args.command,
                          env_defaults=eval_defaults(env), **extra)
     except IcarusUserError as exc:

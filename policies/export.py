@@ -88,6 +88,11 @@ def _run_files(run: Path) -> tuple[Path, Path | None, dict[str, Any]]:
                 "observation": env.get("observation", "race39"),
                 "backend": train.get("backend"), "track": train.get("track"),
                 "seed": train.get("seed"), "env_defaults": eval_defaults(env)}
+        from icarus.training.stages import stage_summary
+
+        stages = stage_summary(config.parent)
+        if stages:
+            meta["stages"] = stages
         if train.get("track") == "generated":  # what eval --tracks must keep clear of
             from icarus.config import TracksConfig
 

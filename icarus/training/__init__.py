@@ -3,6 +3,7 @@
 A run directory holds::
 
     config.toml              the resolved RunConfig (defaults < file < flags)
+    stages/                  each stage's config (training.stages), stages.json
     tb/                      TensorBoard events and progress.csv (SB3 logger)
     checkpoints/step_N/      model.zip (weights + optimizer), vecnormalize.pkl, state.json
     final/                   the same for the end of training

@@ -32,10 +32,13 @@ CHECKPOINT_PREFIX = "step_"
 PARTIAL_PREFIXES = (".tmp-", ".old-")  # folders of a write in progress (or killed)
 
 
-def pilot_meta(config: RunConfig, track: str, trained_on: str, steps: int) -> dict[str, Any]:
-    """What a run's pilot file records: its interface, what it was trained on, and the
-    settings its own evaluation uses (``policies.export.eval_defaults``)."""
+def pilot_meta(config: RunConfig, track: str, trained_on: str, steps: int,
+               out: Path | None = None) -> dict[str, Any]:
+    """What a run's pilot file records: its interface, what it was trained on, the
+    settings its own evaluation uses (``policies.export.eval_defaults``) and the stages of
+    the run in ``out`` (``stages.stage_summary``)."""
     from ..policies.export import eval_defaults, interface_meta
+    from .stages import stage_summary
 
     c = config
     return {
@@ -54,6 +57,7 @@ def pilot_meta(config: RunConfig, track: str, trained_on: str, steps: int) -> di
                                       | {"drone": c.env.drone}),
         **({"track_seeds": list(c.tracks.seeds), "generator": c.tracks.generator.model_dump()}
            if c.train.track == GENERATED else {}),
+        **({"stages": stage_summary(out)} if out is not None else {}),
     }
 
 
@@ -285,7 +289,7 @@ class Run:
 
     def pilot_meta(self) -> dict[str, Any]:
         return pilot_meta(self.config, self.track_spec(), self.venv.env_method("track_name")[0],
-                          int(self.model.num_timesteps))
+                          int(self.model.num_timesteps), self.out)
 
     @property
     def steps(self) -> int:

@@ -23,7 +23,7 @@ it reads H observations S control steps apart, stacked newest first
 (``policies.pilots.ObservationHistory``; zeros before an episode's start); with
 ``recurrent = U`` it is a GRU of U units (``RecurrentStudent``: its memory is its own, and
 it trains through time on the rollout chunks). The pilot file records either, so a flown
-pilot keeps the same memory. A run directory holds ``config.toml``,
+pilot keeps the same memory. A run directory holds ``config.toml`` (and ``stages/``),
 ``tb/progress.csv`` (and TensorBoard events: per iteration the env steps, wall time, beta,
 loss, the episodes that ended and their success, and the success of the episodes the
 student flew alone), ``checkpoints/step_N/`` (``student.pt``: network, optimizer,
@@ -58,6 +58,7 @@ from .signals import (
     signal_handlers,
     signals_ignored,
 )
+from .stages import record_stage
 
 TEACHER_OBSERVATIONS = STATE_OBSERVATIONS
 
@@ -260,7 +261,7 @@ def distill(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fa
         checkpoint, state = directory.resume_checkpoint()
     else:
         prepare_out_dir(out)
-    (out / "config.toml").write_text(config.to_toml())
+    record_stage(out, config, int(state.get("num_timesteps", 0)))
 
     env = make_env(t.backend, config.track_source(), num_envs=t.num_envs, seed=t.seed,
                    config=config.env)
@@ -337,7 +338,7 @@ def distill(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fa
             torch.save({"student": parameters.state_dict(),
                         "optimizer": optimizer.state_dict()}, tmp / "student.pt")
             write_pilot(student, stats, tmp / "pilot.npz",
-                        pilot_meta(config, t.track, trained_on, steps)
+                        pilot_meta(config, t.track, trained_on, steps, out)
                         | {"method": "dagger", "teacher": d.teacher, "history": d.history,
                            "history_stride": d.history_stride})
             wall = run.wall_time + (time.time() - t0)

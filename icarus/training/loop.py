@@ -22,6 +22,7 @@ from .signals import (
     signal_handlers,
     signals_ignored,
 )
+from .stages import record_stage
 
 
 def _make_venv(config: RunConfig, track: str):
@@ -70,7 +71,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
         run.wall_time = float(state.get("wall_time", 0.0))
     else:
         prepare_out_dir(out)
-    (out / "config.toml").write_text(config.to_toml())
+    record_stage(out, config, int(state.get("num_timesteps", 0)))
 
     if cur.enabled:
         curriculum = CurriculumCallback(cur.stage_tracks(t.track), cur.window, cur.threshold,
