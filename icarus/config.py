@@ -286,6 +286,11 @@ class RunConfig(BaseModel):
 
     @model_validator(mode="after")
     def _one_curriculum(self) -> RunConfig:
+        if self.env.reward.normalize and self.train.normalize_reward:
+            raise ValueError(
+                "[env.reward] normalize = true and [train] normalize_reward = true both "
+                "scale the reward by a running return std (the env's, then VecNormalize's "
+                "of the already scaled reward); keep one: set the other to false")
         if self.train.track == GENERATED and self.curriculum.enabled:
             raise ValueError(
                 "[curriculum] (gate-count stages) and track = 'generated' do not combine; "

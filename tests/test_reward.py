@@ -191,3 +191,32 @@ def test_the_overspeed_cost_reaches_the_env_and_stays_off_a_slow_flight():
         obs, _, _, _, info = tight.step(action)
         costs["tight"] += info["reward_components"]["overspeed"].sum()
     assert costs["slow"] == 0.0 and costs["tight"] < -0.5
+
+
+def test_two_reward_normalizations_at_once_are_refused_naming_both_keys(tmp_path):
+    """The env's running-std scaling and VecNormalize's return scaling would both divide
+    the reward; a config that turns on both is a one-line error naming both keys."""
+    from icarus.config import load_run_config
+    from icarus.errors import IcarusUserError
+    from icarus.training import load_resume_config
+
+    both = tmp_path / "both.toml"
+    both.write_text("[env.reward]\nnormalize = true\n\n[train]\nnormalize_reward = true\n")
+    with pytest.raises(IcarusUserError) as info:
+        load_run_config(both)
+    message = str(info.value)
+    assert "\n" not in message and str(both) in message
+    assert "[env.reward] normalize" in message and "[train] normalize_reward" in message
+    assert "set the other to false" in message
+    one = tmp_path / "one.toml"
+    one.write_text("[env.reward]\nnormalize = true\n")
+    assert load_run_config(one).env.reward.normalize
+    # a resume whose overlay turns on the second one is refused the same way
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text(load_run_config(
+        None, normalize_reward=True).to_toml())
+    overlay = tmp_path / "overlay.toml"
+    overlay.write_text("[env.reward]\nnormalize = true\n")
+    with pytest.raises(IcarusUserError, match=r"\[train\] normalize_reward = true both"):
+        load_resume_config(run, overlay)
