@@ -10,6 +10,8 @@ import pytest
 
 icarus_crazyflow = pytest.importorskip("icarus_crazyflow")
 
+from passmark import pass_mark  # noqa: E402
+
 import icarus  # noqa: E402
 from icarus.control import command_to_action  # noqa: E402
 from icarus.state import GRAVITY  # noqa: E402
@@ -68,6 +70,20 @@ def test_backend_options_pick_the_airframe():
         icarus.make_env("crazyflow", backend_options={"drone": 5})
 
 
+# the transfer benchmark's result of each shipped pilot (the straight-3 one was measured on
+# uncommitted code, so results.md may not cite it; its rate still sets the pass mark)
+RECORDED = {"crazyflow-straight3": "transfer-cf-straight3-seed0.json",
+            "crazyflow-circle8": "transfer-cf-circle8-1lap-seed0.json"}
+
+
+def _recorded_rate(result: str) -> float:
+    import json
+
+    path = Path(__file__).parents[1] / "benchmarks" / "results" / result
+    seeds = json.loads(path.read_text())["results"]["crazyflow"].values()
+    return min(m["success_rate_pct"] for m in seeds) / 100
+
+
 @pytest.mark.parametrize("name,track", [("crazyflow-straight3", "straight-3"),
                                         ("crazyflow-circle8", "circle-8")])
 def test_the_shipped_crazyflow_pilots_fly_crazyflow(name, track):
@@ -84,10 +100,13 @@ def test_the_shipped_crazyflow_pilots_fly_crazyflow(name, track):
     assert trained.thrust_to_weight == pytest.approx(
         icarus.drone.resolve_drone(drone).thrust_to_weight, rel=1e-9)
     episode_time = pilot_file_meta(name)["env_defaults"]["episode_time"]
+    episodes = 20
     results = evaluate(lambda n: icarus.make_env("crazyflow", track, num_envs=n, seed=5,
                                                  drone=drone, episode_time=episode_time),
-                       lambda env: load_policy(name, env), episodes=20, seed=5)
-    assert summarize(results, {})["metrics"]["success_rate_pct"] >= 90.0
+                       lambda env: load_policy(name, env), episodes=episodes, seed=5)
+    # the pass mark from the benchmark's rate on crazyflow (100 %: all 20)
+    successes = round(summarize(results, {})["metrics"]["success_rate_pct"] * episodes / 100)
+    assert successes >= pass_mark(_recorded_rate(RECORDED[name]), episodes)
 
 
 def test_parity_with_mujoco_is_a_figure_not_a_pass_mark_for_a_simulator():
