@@ -22,6 +22,35 @@ from icarus.tracks.generator import (
 )
 
 
+def test_one_name_is_one_track_across_generator_configs():
+    """``gen-seedS`` stays the default config's track (the name get_track builds and the
+    shipped reports use); any other config's tracks, a curriculum level's included, carry
+    a digest of their settings, so two configs never share a name."""
+    from icarus.tracks.generator import generated_track_name
+    from icarus.tracks.source import GeneratedTracks
+
+    gentle = GeneratorConfig(max_turn_deg=45.0)
+    assert generate(seed=7)[0].name == "gen-seed7"
+    assert generated_track_name(None, 7) == "gen-seed7"
+    other = generate(gentle, seed=7)[0]
+    assert other != generate(seed=7)[0]
+    assert other.name.startswith("gen-") and other.name.endswith("-seed7")
+    assert other.name != "gen-seed7"
+    assert generate(GeneratorConfig(max_turn_deg=60.0), seed=7)[0].name != other.name
+    assert generate(GeneratorConfig(max_turn_deg=45.0), seed=7)[0].name == other.name
+    # a run's source: the top level of a non-default config, and the levels below
+    top = GeneratedTracks(gentle, seeds=(7, 8)).track(0, 7)
+    assert top.name == other.name and top == other
+    default_levels = GeneratedTracks(seeds=(7, 8), levels=3)
+    assert default_levels.track(2, 7).name == "gen-seed7"
+    assert default_levels.track(2, 7) == get_track("gen-seed7")
+    names = {default_levels.track(k, 7).name for k in range(3)}
+    assert len(names) == 3
+    assert default_levels.track(0, 7).name == generate(GeneratorConfig().level(0, 3), 7)[0].name
+    with pytest.raises(IcarusUserError, match=r"other than the default.*gen-seed7"):
+        get_track(other.name)
+
+
 def test_a_seed_always_gives_the_same_track():
     assert generate(seed=7)[0] == generate(seed=7)[0]
     assert generate(seed=7)[0] != generate(seed=8)[0]

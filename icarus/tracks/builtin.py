@@ -215,6 +215,7 @@ _FAMILIES: dict[str, tuple[Callable[..., Track], str]] = {
 _FIXED: dict[str, Callable[[], Track]] = {"split-s": split_s, "grandprix-17": grandprix_17,
                                           "hover": hover}
 _GENERATED_RE = re.compile(r"^gen-seed(?P<seed>\d+)$")
+_OTHER_GENERATED_RE = re.compile(r"^gen-(?P<digest>[0-9a-f]{6})-seed(?P<seed>\d+)$")
 _FAMILY_RE = re.compile(r"^(?P<family>[a-z]+)-(?P<n>\d+)(?:-seed(?P<seed>\d+))?$")
 
 
@@ -245,6 +246,14 @@ def get_track(name_or_path: str | Path | Track) -> Track:
         from .generator import generate
 
         return generate(seed=int(generated["seed"]))[0]
+    other = _OTHER_GENERATED_RE.match(name)
+    if other:
+        raise IcarusUserError(
+            f"track {name!r} is seed {other['seed']} of a generator config other than the "
+            f"default (settings digest {other['digest']}), which its name cannot rebuild; "
+            f"fly gen-seed{other['seed']} (the default config's), write it with `icarus "
+            "tracks generate --config RUN_CONFIG --out DIR` and give the TOML file, or "
+            "evaluate the run with --tracks generated")
     match = _FAMILY_RE.match(name)
     if match and match["family"] in _FAMILIES:
         n = int(match["n"])

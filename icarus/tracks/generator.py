@@ -33,6 +33,8 @@ is short, flat, wide and gentle; the top level is the config itself.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -316,9 +318,26 @@ def _feasible(track: Track, limits: tuple[float, float, float], v: float) -> boo
     return True
 
 
+def generator_digest(config: GeneratorConfig) -> str:
+    """Six hex digits of ``config``'s settings (a short, stable fingerprint)."""
+    text = json.dumps(config.model_dump(mode="json"), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:6]
+
+
+def generated_track_name(config: GeneratorConfig | None, seed: int) -> str:
+    """The name of the track of ``seed`` under ``config``: ``gen-seedS`` for the default
+    config (the name ``get_track`` builds it from), ``gen-DIGEST-seedS`` for any other (a
+    level of a curriculum included), so one name never means two tracks."""
+    config = config or GeneratorConfig()
+    if config == GeneratorConfig():
+        return f"gen-seed{seed}"
+    return f"gen-{generator_digest(config)}-seed{seed}"
+
+
 def generate(config: GeneratorConfig | None = None, seed: int = 0, name: str | None = None
              ) -> tuple[Track, GenerationStats]:
-    """The track of ``seed`` under ``config``, and the draws it took."""
+    """The track of ``seed`` under ``config`` (named by ``generated_track_name`` unless
+    ``name`` is given), and the draws it took."""
     config = config or GeneratorConfig()
     rng = np.random.default_rng(seed)
     limits = _feasibility_limits(config)
@@ -341,7 +360,7 @@ def generate(config: GeneratorConfig | None = None, seed: int = 0, name: str | N
         shift = np.array([rng.uniform(-half - lo[0], half - hi[0]),
                           rng.uniform(-half - lo[1], half - hi[1])])
         z_top = float(pts[:, 2].max()) + CEILING_MARGIN
-        label = name or f"gen-seed{seed}"
+        label = name or generated_track_name(config, seed)
         try:
             local = Track(name=label, gates=gates, start_position=(0.0, 0.0, z0),
                           arena_min=(-1e5, -1e5, 0.0), arena_max=(1e5, 1e5, 1e4))

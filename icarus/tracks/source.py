@@ -212,8 +212,7 @@ class GeneratedTracks(TrackSource):
         if key not in self._cache:
             from .generator import generate
 
-            name = f"gen-seed{seed}" if level == self.levels - 1 else f"gen-L{level}-seed{seed}"
-            track, stats = generate(self.level_configs[level], seed, name=name)
+            track, stats = generate(self.level_configs[level], seed)
             self.stats.merge(stats)
             self._cache[key] = track
         return self._cache[key]
