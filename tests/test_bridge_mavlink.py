@@ -13,6 +13,7 @@ import csv
 import json
 import os
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -32,17 +33,26 @@ ENV = {**os.environ, "COLUMNS": "200"}
 SIM_DRONE = {"thrust_to_weight": 4.0, "rate_gain": (25.0, 25.0, 15.0)}
 
 
+def free_port() -> int:
+    """A UDP port free now on loopback (the client listens there; the server streams to it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 @contextlib.contextmanager
 def sim_server(*args: str, timeout: float = 90.0):
-    """``icarus sim-server --port 0 ARGS`` in a subprocess; yields its port; always stopped."""
-    proc = subprocess.Popen([*CLI, "sim-server", "--port", "0", "--duration", str(timeout),
-                             *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=ENV)
+    """``icarus sim-server --port 0 --client-port P ARGS`` in a subprocess; yields the
+    backend options that reach it (its address, the client port to listen on)."""
+    client = free_port()
+    proc = subprocess.Popen([*CLI, "sim-server", "--port", "0", "--client-port", str(client),
+                             "--duration", str(timeout), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=ENV)
     try:
         line = proc.stdout.readline()
         match = re.search(r"listening on udp:127\.0\.0\.1:(\d+)", line)
         assert match, f"sim-server did not start: {line}{proc.stdout.read()}"
-        yield int(match.group(1))
+        yield Peer(int(match.group(1)), client)
     finally:
         proc.terminate()
         try:
@@ -50,6 +60,22 @@ def sim_server(*args: str, timeout: float = 90.0):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+class Peer:
+    """Where a test's sim-server is: its port and the client port it streams to."""
+
+    def __init__(self, port: int, client_port: int):
+        self.port, self.client_port = port, client_port
+        self.address = f"udp:127.0.0.1:{port}"
+        self.listen = f"udp:127.0.0.1:{client_port}"
+
+    def options(self, send_first: bool = False) -> list[str]:
+        """``--backend-option`` flags of a client that listens on the server's client port
+        (or, ``send_first``, that speaks first from a port of its own: several at once)."""
+        listen = "udp:127.0.0.1:0" if send_first else self.listen
+        return ["--backend-option", f"address={self.address}", "--backend-option",
+                f"listen={listen}", *(["--backend-option", "send_first=true"] * send_first)]
 
 
 def run_cli(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
@@ -92,9 +118,14 @@ def test_the_backend_flies_one_drone_and_names_a_silent_peer():
     start = time.monotonic()
     with pytest.raises(IcarusUserError, match=r"udp:127\.0\.0\.1:9 did not answer with a "
                                                "HEARTBEAT within 0.3 s"):
-        make_env("mavlink", backend_options={"address": "udp:127.0.0.1:9",
+        make_env("mavlink", backend_options={"address": "udp:127.0.0.1:9", "send_first": True,
+                                             "listen": "udp:127.0.0.1:0",
                                              "connect_timeout": 0.3})
     assert time.monotonic() - start < 2.0
+    listen = f"udp:127.0.0.1:{free_port()}"  # the default: wait for the simulator's HEARTBEAT
+    with pytest.raises(IcarusUserError, match=rf"no HEARTBEAT from the simulator on "
+                                              rf"{re.escape(listen)} within 0.3 s.*listen="):
+        make_env("mavlink", backend_options={"listen": listen, "connect_timeout": 0.3})
     with pytest.raises(IcarusUserError, match="expected udp:HOST:PORT"):
         make_env("mavlink", backend_options={"address": "localhost"})
 
@@ -112,10 +143,11 @@ def test_cli_mistakes_are_one_line():
 
 
 def test_check_backend_passes_in_lockstep_against_sim_server():
-    """The whole conformance suite through MAVLink, sim-server wrapping MuJoCo."""
-    with sim_server("--lockstep") as port:
-        result = run_cli("check-backend", "mavlink", "--backend-option",
-                         f"address=udp:127.0.0.1:{port}", timeout=150)
+    """The whole conformance suite through MAVLink, sim-server wrapping MuJoCo (its envs
+    each a client of their own: they speak first, one lockstep drone each)."""
+    with sim_server("--lockstep") as peer:
+        result = run_cli("check-backend", "mavlink", *peer.options(send_first=True),
+                         timeout=150)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "8/8 checks passed on backend 'mavlink'" in result.stdout, result.stdout
 
@@ -130,8 +162,9 @@ def flight(tmp_path_factory):
     drone_file = folder / "sim.toml"
     drone_file.write_text(RACER.model_copy(update={"name": "sim", **SIM_DRONE}).to_toml())
     report, log = folder / "report.json", folder / "flight.csv"
-    with sim_server("--drone", str(drone_file)) as port:
-        result = run_cli("fly", "--connect", f"udp:127.0.0.1:{port}", "--policy", "scripted",
+    with sim_server("--drone", str(drone_file)) as peer:
+        result = run_cli("fly", "--connect", peer.address, *peer.options(), "--policy",
+                         "scripted",
                          "--track", "straight-3", "--log", str(log), "--json", str(report),
                          timeout=90)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -175,8 +208,9 @@ def test_a_dropped_peer_triggers_the_failsafe_within_half_a_second(tmp_path):
     """The server goes silent 1 s into the race (still simulating, still listening): fly
     must say why after 0.5 s of silence, then level the drone and descend."""
     report_path, server_log = tmp_path / "report.json", tmp_path / "server.csv"
-    with sim_server("--mute-after", "1.0", "--log", str(server_log)) as port:
-        result = run_cli("fly", "--connect", f"udp:127.0.0.1:{port}", "--policy", "scripted",
+    with sim_server("--mute-after", "1.0", "--log", str(server_log)) as peer:
+        result = run_cli("fly", "--connect", peer.address, *peer.options(), "--policy",
+                         "scripted",
                          "--json", str(report_path), "--failsafe-time", "1.5",
                          "--descent-rate", "1.0", timeout=60)
         time.sleep(0.2)
@@ -199,9 +233,10 @@ def test_a_dropped_peer_triggers_the_failsafe_within_half_a_second(tmp_path):
 def test_eval_flies_a_one_drone_simulator_episode_after_episode(tmp_path):
     """`icarus eval --backend mavlink` flies its episodes one at a time (the backend's
     max_envs), not in a batch the simulator cannot hold."""
-    with sim_server("--lockstep") as port:
+    with sim_server("--lockstep") as peer:
         config = tmp_path / "mavlink.toml"
-        config.write_text(f'[env.backend_options]\naddress = "udp:127.0.0.1:{port}"\n')
+        config.write_text(f'[env.backend_options]\naddress = "{peer.address}"\n'
+                          f'listen = "{peer.listen}"\n')  # one client at a time: it listens
         out = tmp_path / "eval.json"
         result = run_cli("eval", "--backend", "mavlink", "--config", str(config),
                          "--track", "straight-3", "--episodes", "2", "--episode-time", "6",

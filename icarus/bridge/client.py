@@ -9,23 +9,31 @@ body FLU, ``icarus.bridge.link``); commands leave as FRD rates and normalized th
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..errors import IcarusUserError
 from ..state import GRAVITY, DroneState, euler_to_quat, quat_to_rotmat, world_to_body
 from .codecs import RACE_STATUS_TYPE, PacketError, RaceStatus, SetState
 from .link import (
+    ARM_COMMAND,
+    ARMED_FLAG,
+    CLIENT_PORT,
+    DENIED_BUSY,
+    DENIED_LOCKSTEP,
     DENIED_RATE,
     DENIED_REAL_TIME,
+    FEATURE_TELEPORT,
     RATES_RAD_S_FLAG,
     SESSION_COMMAND,
     SIM_RESET_COMMAND,
+    SIMULATOR_PORT,
     MavlinkSocket,
     attitude_target,
     flip,
@@ -35,20 +43,37 @@ from .link import (
     heartbeat,
     mavlink,
     parse_address,
+    same_endpoint,
 )
+from .throttle import ThrottleCurve
+
+#: ODOMETRY child_frame_id values whose velocity is in the body frame (else: the world's).
+_BODY_FRAMES = {mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_BODY_NED,
+                mavlink.MAV_FRAME_BODY_OFFSET_NED}
+_WATCHED_ACKS = (SESSION_COMMAND, ARM_COMMAND)
 
 
 class MavlinkOptions(BaseModel):
-    """``[env] backend_options`` of the ``mavlink`` backend (``--backend-option KEY=VALUE``)."""
+    """``[env] backend_options`` of the ``mavlink`` backend (``--backend-option KEY=VALUE``).
+
+    The defaults follow the competition's official example client (second-hand, docs/
+    competition.md): listen on the client port 14550 for the simulator's HEARTBEAT, arm,
+    SIM_RESET 31000, rates in rad/s (type_mask flag 16)."""
 
     model_config = ConfigDict(extra="forbid")
 
-    address: str = Field("udp:127.0.0.1:14550",
-                         description="The simulator's MAVLink address, udp:HOST:PORT.")
-    listen: str | None = Field(
-        None, description="Local udp:HOST:PORT to receive on (default: an ephemeral port; the "
-        "simulator answers the address a client sends from). Set it if the simulator sends "
-        "to a fixed port.")
+    address: str = Field(
+        f"udp:127.0.0.1:{SIMULATOR_PORT}", description="The simulator's MAVLink address, "
+        "udp:HOST:PORT (the competition simulator's own port is 14560). Listening, the "
+        "client answers whoever sent the HEARTBEAT; send_first=true sends here first.")
+    listen: str = Field(
+        f"udp:0.0.0.0:{CLIENT_PORT}", description="Local udp:HOST:PORT the client receives "
+        "on: the simulator streams to its client port (14550) unprompted. Port 0 (any free "
+        "one) only with send_first=true.")
+    send_first: bool = Field(
+        False, description="Send a HEARTBEAT to address first instead of waiting for the "
+        "simulator's (a peer that answers whoever it hears, e.g. `icarus sim-server` on a "
+        "private port).")
     lockstep: bool | Literal["auto"] = Field(
         "auto", description="true: require the lockstep handshake (icarus sim-server "
         "--lockstep); false: the wall clock; auto: lockstep if the peer accepts it.")
@@ -57,32 +82,75 @@ class MavlinkOptions(BaseModel):
         "type_mask besides ATTITUDE_IGNORE: 16 is the teams' flag for rates in rad/s "
         "(second-hand); 0 for a standard MAVLink peer.")
     roll_sign: Literal[-1, 1] = Field(
-        -1, description="Sign of the roll rate sent, relative to body FRD (teams: inverted).")
+        1, description="Sign of the roll rate sent, relative to body FRD (second-hand sources "
+        "disagree; `icarus probe` measures it).")
+    pitch_sign: Literal[-1, 1] = Field(1, description="Sign of the pitch rate sent (FRD).")
+    yaw_sign: Literal[-1, 1] = Field(1, description="Sign of the yaw rate sent (FRD).")
+    rate_scale: tuple[float, float, float] = Field(
+        (1.0, 1.0, 1.0), description="The simulator's achieved rate per commanded rate, roll, "
+        "pitch, yaw (`icarus probe` measures it); commands are divided by it.")
+    hover_throttle: float | None = Field(
+        None, gt=0, lt=1, description="The simulator's hover throttle: a power throttle curve "
+        "through it (icarus.bridge.throttle); default: linear.")
+    throttle_table: list[tuple[float, float]] | None = Field(
+        None, description="The simulator's throttle curve as [throttle, thrust fraction] "
+        "points (instead of hover_throttle).")
+    arm: bool = Field(
+        True, description="Arm (MAV_CMD_COMPONENT_ARM_DISARM) and re-arm every 0.4 s until "
+        "the HEARTBEAT says armed, as the official example does.")
     system: int = Field(1, ge=0, le=255, description="The simulator's MAVLink system id.")
     component: int = Field(1, ge=0, le=255, description="The simulator's component id.")
     connect_timeout: float = Field(5.0, gt=0, description="s to wait for the first HEARTBEAT.")
     request_timeout: float = Field(2.0, gt=0,
                                    description="s to wait for the answer to a step or reset.")
     telemetry_timeout: float = Field(
-        0.5, gt=0, description="Wall clock: telemetry silent this long is a lost link, s.")
+        0.5, gt=0, description="Wall clock: telemetry silent (or non-finite) this long is a "
+        "lost link, s.")
     heartbeat_grace: float = Field(
         0.5, gt=0, description="Wall clock: a HEARTBEAT overdue by this long (past the "
         "peer's own interval) is a lost link, s.")
     reset: Literal["auto", "teleport", "sim_reset"] = Field(
-        "auto", description="teleport: ICARUS's set-state packet (icarus sim-server); "
-        "sim_reset: the simulator's own reset command, then wait for a new race start; auto: "
-        "teleport if the peer accepted an ICARUS session.")
+        "auto", description="teleport: ICARUS's set-state packet (icarus sim-server without "
+        "--strict); sim_reset: the simulator's own reset command, then wait for the new race "
+        "to start; auto: teleport if the peer offers it.")
     sim_reset_command: int = Field(
         SIM_RESET_COMMAND, ge=0, le=65535,
-        description="COMMAND_LONG id of the simulator's reset (see VADR-TS-003).")
-    settle_timeout: float = Field(8.0, gt=0, description="s to wait for a sim_reset to settle.")
+        description="COMMAND_LONG id of the simulator's reset (teams' copies of the official "
+        "example: 31000).")
+    settle_timeout: float = Field(
+        10.0, gt=0, description="s to wait for a sim_reset to settle and its race to start.")
+    race_once: bool = Field(
+        False, description="Reset the simulator once (the first reset) and never again: "
+        "`icarus fly` flies one race (a later reset would restart the race just flown).")
 
     @field_validator("address", "listen")
     @classmethod
-    def _address(cls, value: str | None) -> str | None:
-        if value is not None:
-            parse_address(value)  # one line naming the value if it is not udp:HOST:PORT
+    def _address(cls, value: str) -> str:
+        parse_address(value)  # one line naming the value if it is not udp:HOST:PORT
         return value
+
+    @model_validator(mode="after")
+    def _endpoints(self) -> MavlinkOptions:
+        listen, address = parse_address(self.listen, "listen"), parse_address(self.address)
+        if same_endpoint(listen, address):
+            raise ValueError(
+                f"listen {self.listen} is the simulator's address {self.address}: the client "
+                "would hear its own messages; listen on the client port (udp:0.0.0.0:14550) "
+                "and give the simulator's port (14560) as the address")
+        if listen[1] == 0 and not self.send_first:
+            raise ValueError(f"listen {self.listen}: a simulator cannot stream to an "
+                             "ephemeral port; give a fixed port or set send_first=true")
+        if any(not (0.05 <= abs(g) <= 20) for g in self.rate_scale):
+            raise ValueError(f"rate_scale {self.rate_scale}: each is the measured "
+                             "rate per commanded rate, 0.05-20 in size")
+        return self
+
+
+def race_settled(before: int | None, status: RaceStatus | None) -> bool:
+    """A reset has settled when the race start is >= 0, new (not the one seen before the
+    reset) and not ahead of the simulator's clock (the start may be announced early)."""
+    return (status is not None and status.started
+            and status.race_start_boot_time_ms != before)
 
 
 class LinkLost(IcarusUserError):
@@ -120,6 +188,7 @@ class LinkStats:
     contact_episodes: int = 0  # runs of samples (a new one after 0.1 s without)
     heartbeats: int = 0
     bad_packets: int = 0
+    nonfinite: int = 0  # telemetry messages dropped for NaN or inf fields
 
 
 class PeerLink:
@@ -131,10 +200,13 @@ class PeerLink:
         self.control_hz = control_hz
         self.dt = 1.0 / control_hz
         self.peer = parse_address(options.address)
+        self.listen = parse_address(options.listen, "listen")
         self.name = format_address(self.peer)
-        listen = parse_address(options.listen, "listen") if options.listen else (
-            "127.0.0.1" if self.peer[0] in ("127.0.0.1", "localhost") else "0.0.0.0", 0)
-        self.sock = MavlinkSocket(listen)
+        self.sock = MavlinkSocket(self.listen)
+        self.curve = ThrottleCurve.build(drone.max_collective_accel, options.hover_throttle,
+                                         options.throttle_table)
+        self._rate_gain = (np.array([options.roll_sign, options.pitch_sign, options.yaw_sign],
+                                    dtype=np.float64) / np.asarray(options.rate_scale))
         self.stats = LinkStats()
         self.pose: Pose | None = None
         self.race: RaceStatus | None = None
@@ -142,6 +214,7 @@ class PeerLink:
         self.finished_race: RaceStatus | None = None
         self.actuators: np.ndarray | None = None
         self.imu_pending: list = []  # (time_usec, accel FLU, gyro FLU) since the last period
+        self.imu_log: list | None = None  # every IMU sample, when a caller sets a list here
         self.imu_last: tuple | None = None
         self._imu_weighted_from: float | None = None
         self._period_force: np.ndarray | None = None
@@ -155,10 +228,16 @@ class PeerLink:
         self._acks: dict[int, object] = {}
         self.sent: deque = deque(maxlen=256)  # (local time, CTBR command) of each command
         self._sent_heartbeat = 0.0
+        self._sent_arm = -math.inf
+        self.armed = False
         self._sequence = 0
+        self._resets = 0
         self.lockstep = False
         self.session = False
+        self.teleport = False
         self.closed = False
+        self._have_odometry = False
+        self._local = self._attitude = None
         self._tick: float | None = None  # peer time of the current control tick
         self._delivered: float | None = None  # local time the last observation was delivered
         self.seed = seed
@@ -169,16 +248,25 @@ class PeerLink:
     def send(self, message) -> None:
         self.sock.send(message, self.peer)
 
+    def _command_long(self, command: int, *params: float) -> None:
+        values = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.send(mavlink.MAVLink_command_long_message(
+            self.options.system, self.options.component, command, 0, *values))
+
     def _keepalive(self, now: float) -> None:
         if now - self._sent_heartbeat >= 0.5:  # >= 2 Hz, as the simulator asks
             self.send(heartbeat())
             self._sent_heartbeat = now
+        if self.options.arm and not self.armed and self.last_heartbeat is not None \
+                and now - self._sent_arm >= 0.4:  # re-arm until it latches, as the example
+            self._command_long(ARM_COMMAND, 1.0)
+            self._sent_arm = now
 
     def poll(self, timeout: float = 0.0) -> int:
         """Read what arrived within ``timeout`` s; returns the number of messages."""
         received = self.sock.receive(timeout)
         for r in received:  # this socket talks to the one peer: whatever port it sends from
-            self._dispatch(r.message, r.arrival)
+            self._dispatch(r.message, r.arrival, r.sender)
         self._keepalive(time.monotonic())
         self.stats.bad_packets = self.sock.bad
         return len(received)
@@ -195,16 +283,30 @@ class PeerLink:
         now = time.monotonic() if now is None else now
         return now + max(o for _, o in self._offsets)
 
-    def _dispatch(self, m, arrival: float) -> None:
+    def _finite(self, *values) -> bool:
+        if all(np.isfinite(np.asarray(v, dtype=np.float64)).all() for v in values):
+            return True
+        self.stats.nonfinite += 1  # dropped: the link goes silent, never NaN to the pilot
+        return False
+
+    def _dispatch(self, m, arrival: float, sender: tuple[str, int] | None = None) -> None:
         kind = m.get_type()
         if kind == "HEARTBEAT":
+            if m.type == mavlink.MAV_TYPE_GCS:
+                return  # another ground station (or ourselves): not the simulator
+            if self.last_heartbeat is None and sender is not None:
+                self.peer, self.name = sender, format_address(sender)  # answer whoever sent it
             if self.last_heartbeat is not None and arrival - self.last_heartbeat > 0.05:
                 self._heartbeat_intervals.append(arrival - self.last_heartbeat)  # not a reply
             self.last_heartbeat = arrival
+            self.armed = bool(m.base_mode & ARMED_FLAG)
             self.stats.heartbeats += 1
             return
         if kind == "COMMAND_ACK":
-            self._acks[m.command] = m
+            if m.command in (*_WATCHED_ACKS, self.options.sim_reset_command):
+                self._acks[m.command] = m
+            if m.command == ARM_COMMAND and m.result == mavlink.MAV_RESULT_ACCEPTED:
+                self.armed = True
             return
         if kind == "TIMESYNC":
             if m.tc1 == 0:  # the peer asks: answer with our clock
@@ -214,62 +316,81 @@ class PeerLink:
                 if 0 <= rtt < 5:
                     self.stats.round_trip.append(rtt)
             return
-        self.last_telemetry = arrival
         if kind == "HIGHRES_IMU":
             accel = np.array([m.xacc, m.yacc, m.zacc])
             gyro = np.array([m.xgyro, m.ygyro, m.zgyro])
+            if not self._finite(accel, gyro):
+                return
+            self.last_telemetry = arrival
             if self._last_imu_usec is not None and m.time_usec > self._last_imu_usec:
                 self.stats.imu_intervals.append((m.time_usec - self._last_imu_usec) / 1e6)
                 self.stats.imu_arrival_intervals.append(arrival - self._last_imu_arrival)
             if self._last_imu_usec is None or m.time_usec > self._last_imu_usec:
                 self.imu_last = (m.time_usec, flip(accel), flip(gyro))
                 self.imu_pending.append(self.imu_last)
+                if self.imu_log is not None:
+                    self.imu_log.append(self.imu_last)
                 self._last_imu_usec, self._last_imu_arrival = m.time_usec, arrival
             self._peer_clock(m.time_usec / 1e6, arrival)
         elif kind == "ODOMETRY":
+            parts = (m.q, [m.x, m.y, m.z], [m.vx, m.vy, m.vz],
+                     [m.rollspeed, m.pitchspeed, m.yawspeed])
+            if not self._finite(*parts) or not np.linalg.norm(m.q) > 0:
+                return
+            self.last_telemetry = arrival
             q = flip_quaternion(np.array(m.q))
-            velocity_body = flip(np.array([m.vx, m.vy, m.vz]))
-            rotmat = quat_to_rotmat(q[None])[0]
-            self.pose = Pose(flip(np.array([m.x, m.y, m.z])), q, rotmat @ velocity_body,
-                             flip(np.array([m.rollspeed, m.pitchspeed, m.yawspeed])),
+            q = q / np.linalg.norm(q)
+            velocity = flip(np.array(parts[2]))
+            if m.child_frame_id in _BODY_FRAMES:  # else the velocity is in the world frame
+                velocity = quat_to_rotmat(q[None])[0] @ velocity
+            self.pose = Pose(flip(np.array(parts[1])), q, velocity, flip(np.array(parts[3])),
                              m.time_usec / 1e6, arrival)
             self._peer_clock(m.time_usec / 1e6, arrival)
             self._have_odometry = True
-        elif kind == "LOCAL_POSITION_NED" and not getattr(self, "_have_odometry", False):
+        elif kind == "LOCAL_POSITION_NED" and not self._have_odometry:
+            if not self._finite([m.x, m.y, m.z, m.vx, m.vy, m.vz]):
+                return
+            self.last_telemetry = arrival
             self._local = (flip(np.array([m.x, m.y, m.z])), flip(np.array([m.vx, m.vy, m.vz])))
             self._pose_from_parts(m.time_boot_ms / 1e3, arrival)
-        elif kind == "ATTITUDE" and not getattr(self, "_have_odometry", False):
+        elif kind == "ATTITUDE" and not self._have_odometry:
+            if not self._finite([m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed]):
+                return
+            self.last_telemetry = arrival
             rpy = flip_euler(np.array([m.roll, m.pitch, m.yaw]))
             self._attitude = (euler_to_quat(rpy[None])[0],
                               flip(np.array([m.rollspeed, m.pitchspeed, m.yawspeed])))
             self._pose_from_parts(m.time_boot_ms / 1e3, arrival)
         elif kind == "ENCAPSULATED_DATA":
             data = bytes(m.data)
-            if data[:1] == bytes([RACE_STATUS_TYPE]):
+            if data[:1] == bytes([RACE_STATUS_TYPE]):  # type 2 (track info): not read
                 try:
                     status = RaceStatus.unpack(data)
                 except PacketError:
                     self.stats.bad_packets += 1
                     return
+                self.last_telemetry = arrival
                 self.race = status
                 if m.seqnr:  # the answer to request m.seqnr (0: the periodic stream)
                     self._answered.append(m.seqnr)
-                if status.finished:
+                if status.finished and self.finished_race is None:
                     self.finished_race = status
                 self._peer_clock(status.sim_boot_time_ms / 1e3, arrival)
         elif kind == "COLLISION":
+            self.last_telemetry = arrival
             self.stats.collisions += 1
             if self._last_contact is None or arrival - self._last_contact > 0.1:
                 self.stats.contact_episodes += 1
             self._last_contact = arrival
         elif kind == "ACTUATOR_OUTPUT_STATUS":
+            self.last_telemetry = arrival
             self.actuators = np.array(m.actuator[:4])
 
     def _pose_from_parts(self, peer_time: float, arrival: float) -> None:
         """ATTITUDE + LOCAL_POSITION_NED, for a peer that streams no ODOMETRY."""
-        local, attitude = getattr(self, "_local", None), getattr(self, "_attitude", None)
-        if local is not None and attitude is not None:
-            self.pose = Pose(local[0], attitude[0], local[1], attitude[1], peer_time, arrival)
+        if self._local is not None and self._attitude is not None:
+            self.pose = Pose(self._local[0], self._attitude[0], self._local[1],
+                             self._attitude[1], peer_time, arrival)
         self._peer_clock(peer_time, arrival)
 
     def _wait(self, done, timeout: float, what: str, hint: str = "") -> None:
@@ -285,63 +406,96 @@ class PeerLink:
     # --- connection -------------------------------------------------------------------
 
     def connect(self) -> None:
-        """Wait for the peer's HEARTBEAT, then ask for an ICARUS session (lockstep or not)."""
-        o = self.options
-        self.send(heartbeat())
-        self._sent_heartbeat = time.monotonic()
+        """Wait for the simulator's HEARTBEAT (or send first), then ask for an ICARUS
+        session: an ICARUS sim-server answers it, any other peer is flown on the wall clock."""
         try:
-            self._wait(lambda: self.last_heartbeat is not None, o.connect_timeout,
-                       "with a HEARTBEAT", "; is it running at that address? (`icarus "
-                       f"sim-server --port {self.peer[1]}` starts one on loopback)")
+            self._await_heartbeat()
+            self._open_session()
         except IcarusUserError:
             self.close()
             raise
+
+    def _await_heartbeat(self) -> None:
+        o = self.options
+        listen = format_address(self.sock.address)
+        if o.send_first:
+            self.send(heartbeat())
+            self._sent_heartbeat = time.monotonic()
+            hint = ("; is it running at that address? (`icarus sim-server --port "
+                    f"{self.peer[1]}` starts one on loopback)")
+            self._wait(lambda: self.last_heartbeat is not None, o.connect_timeout,
+                       "with a HEARTBEAT", hint)
+            return
+        end = time.monotonic() + o.connect_timeout
+        while self.last_heartbeat is None:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise IcarusUserError(
+                    f"no HEARTBEAT from the simulator on {listen} within "
+                    f"{o.connect_timeout:g} s: is it running and streaming to this port "
+                    f"(its client port, {CLIENT_PORT} by default)? Set backend option "
+                    "listen=udp:HOST:PORT to its client port, or send_first=true for a "
+                    "peer that waits to be spoken to")
+            received = self.sock.receive(min(left, 0.05))
+            for r in received:
+                self._dispatch(r.message, r.arrival, r.sender)
+
+    def _open_session(self) -> None:
+        o = self.options
         wants = [True, False] if o.lockstep == "auto" else [bool(o.lockstep)]
+        reasons = (DENIED_REAL_TIME, DENIED_LOCKSTEP, DENIED_RATE, DENIED_BUSY)
         for lockstep in wants:
             ack = self._session(lockstep)
-            if ack is None:  # not an ICARUS sim-server: the competition simulator
+            icarus = ack is not None and (
+                ack.result == mavlink.MAV_RESULT_ACCEPTED
+                or (ack.result == mavlink.MAV_RESULT_DENIED and ack.result_param2 in reasons))
+            if not icarus:  # no answer, or a standard one: not an ICARUS server
                 if o.lockstep is True:
-                    self.close()
+                    answer = ("no answer" if ack is None else
+                              f"result {ack.result}, the standard answer to an unknown command")
                     raise IcarusUserError(
-                        f"the simulator at {self.name} did not answer the lockstep request "
-                        "(it is not `icarus sim-server --lockstep`); set backend option "
+                        f"the simulator at {self.name} is not an ICARUS sim-server ({answer} "
+                        "to the session request), so it has no lockstep; set backend option "
                         "lockstep=false to fly it on the wall clock")
                 break
             if ack.result == mavlink.MAV_RESULT_ACCEPTED:
                 self.session, self.lockstep = True, lockstep
+                self.teleport = bool(ack.progress & FEATURE_TELEPORT)
                 break
             reason = ack.result_param2
             if reason == DENIED_RATE:
-                self.close()
                 raise IcarusUserError(
                     f"the simulator at {self.name} has a physics rate that control_hz "
-                    f"{self.control_hz} does not divide; use a control rate that divides "
-                    "its --physics-hz (50 does 500)")
+                    f"{self.control_hz} cannot be scheduled on; use a control rate at most "
+                    "its --physics-hz (50 is the competition's)")
+            if reason == DENIED_BUSY:
+                raise IcarusUserError(f"the simulator at {self.name} holds as many lockstep "
+                                      "sessions as it takes; close another client or start "
+                                      "another sim-server")
             if o.lockstep is not True and reason == DENIED_REAL_TIME:
                 continue
-            self.close()
             if reason == DENIED_REAL_TIME:
                 raise IcarusUserError(f"the simulator at {self.name} runs in real time; set "
                                       "backend option lockstep=false (or auto), or start "
                                       "`icarus sim-server --lockstep`")
-            raise IcarusUserError(f"the simulator at {self.name} runs in lockstep; set "
-                                  "backend option lockstep=true (or auto)")
+            raise IcarusUserError(
+                f"the simulator at {self.name} runs in lockstep (icarus sim-server "
+                "--lockstep), so a wall-clock client would wait forever; set backend option "
+                "lockstep=true (or auto), or, for `icarus fly`, start sim-server without "
+                "--lockstep")
         if not self.lockstep and self.control_hz >= 100:
-            self.close()
             raise IcarusUserError(f"control_hz {self.control_hz}: the competition simulator "
                                   "takes commands under 100 Hz on the wall clock; use 50")
-        if o.reset == "teleport" and not self.session:
-            self.close()
+        if o.reset == "teleport" and not self.teleport:
             raise IcarusUserError(f"the simulator at {self.name} does not take ICARUS's "
                                   "set-state packet; use backend option reset=sim_reset")
-        self.teleport = o.reset == "teleport" or (o.reset == "auto" and self.session)
+        if o.reset == "sim_reset":
+            self.teleport = False
 
     def _session(self, lockstep: bool):
         self._acks.pop(SESSION_COMMAND, None)
-        self.send(mavlink.MAVLink_command_long_message(
-            self.options.system, self.options.component, SESSION_COMMAND, 0,
-            float(self.control_hz), 1.0 if lockstep else 0.0, float(self.seed % 2**24),
-            0.0, 0.0, 0.0, 0.0))
+        self._command_long(SESSION_COMMAND, self.control_hz, 1.0 if lockstep else 0.0,
+                           self.seed % 2**24)
         try:
             self._wait(lambda: SESSION_COMMAND in self._acks,
                        min(1.0, self.options.request_timeout), "the session request")
@@ -355,9 +509,7 @@ class PeerLink:
             return
         self.closed = True
         if self.session:
-            self.send(mavlink.MAVLink_command_long_message(
-                self.options.system, self.options.component, SESSION_COMMAND, 0,
-                0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            self._command_long(SESSION_COMMAND, 0.0)
         self.sock.close()
 
     # --- requests ---------------------------------------------------------------------
@@ -368,7 +520,11 @@ class PeerLink:
 
     def reset(self, state: DroneState, seed: int) -> None:
         """Put the drone in ``state`` (row 0, ICARUS frames): teleport, or the simulator's
-        own reset and a wait for the new race start (the drone is then where it puts it)."""
+        own reset and a wait for its new race to start (the drone is then where it puts it).
+        With ``race_once``, every reset after the first leaves the simulator alone."""
+        self._resets += 1
+        if self.options.race_once and self._resets > 1:
+            return
         request = self._next_sequence()
         self.imu_pending, self._imu_weighted_from = [], None
         if self.teleport:
@@ -376,32 +532,60 @@ class PeerLink:
                               tuple(flip_quaternion(state.quaternion[0])),
                               tuple(flip(state.velocity[0])),
                               tuple(flip(state.angular_velocity[0]))).pack()
-            self._answered: deque = deque(maxlen=64)  # request ids the peer has answered
+            self._answered = deque(maxlen=64)
             self.send(mavlink.MAVLink_encapsulated_data_message(
                 request, list(packet) + [0] * (253 - len(packet))))
             self._wait(lambda: request in self._answered and self.pose is not None,
                        self.options.request_timeout, f"the reset (set-state request {request})")
         else:
-            before = None if self.race is None else self.race.race_start_boot_time_ms
-            self.send(mavlink.MAVLink_command_long_message(
-                self.options.system, self.options.component, self.options.sim_reset_command,
-                0, 0, 0, 0, 0, 0, 0, 0))
-            self._wait(lambda: self.race is not None
-                       and self.race.race_start_boot_time_ms != before,
-                       self.options.settle_timeout,
-                       f"the reset (command {self.options.sim_reset_command}) with a new race "
-                       "start")
+            self._sim_reset()
         self._tick = None
         self._delivered = time.monotonic()
         self.last_telemetry = self._delivered
         self._period_force = self._take_imu()
 
+    def _sim_reset(self) -> None:
+        """SIM_RESET, then throttle-down commands each period until the new race starts
+        (``race_settled``); the simulator's clock is stepped through the wait in lockstep."""
+        o = self.options
+        if self.race is None:  # learn the race start before the reset, if it sends one
+            try:
+                self._wait(lambda: self.race is not None, min(1.0, o.request_timeout),
+                           "with a race status")
+            except IcarusUserError:
+                pass
+        before = None if self.race is None else self.race.race_start_boot_time_ms
+        code = o.sim_reset_command
+        self._acks.pop(code, None)
+        self.finished_race = None
+        self.armed = False  # a reset may disarm: re-arm until the HEARTBEAT says armed
+        self._command_long(code)
+        end = time.monotonic() + o.settle_timeout
+        idle = np.zeros(4)
+        while not race_settled(before, self.race):
+            ack = self._acks.get(code)
+            if ack is not None and ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise IcarusUserError(
+                    f"the simulator at {self.name} refused the reset (command {code}, result "
+                    f"{ack.result}); set backend option sim_reset_command to its reset id "
+                    "(31000 in the official example)")
+            if time.monotonic() > end:
+                seen = "no race status" if self.race is None else (
+                    f"race start {self.race.race_start_boot_time_ms} ms, clock "
+                    f"{self.race.sim_boot_time_ms} ms")
+                raise IcarusUserError(
+                    f"the simulator at {self.name} did not start a new race within "
+                    f"{o.settle_timeout:g} s of the reset (command {code}; {seen}); check "
+                    "backend option sim_reset_command, or raise settle_timeout")
+            self.advance(idle)  # throttle down until GO (no false start)
+        self._acks.pop(code, None)
+
     def command(self, command: np.ndarray, sequence: int = 0) -> None:
-        """Send one CTBR command (ICARUS units) as SET_ATTITUDE_TARGET."""
+        """Send one CTBR command (ICARUS units) as SET_ATTITUDE_TARGET: the thrust through
+        the throttle curve, the FRD rates times the sign and over the scale of each axis."""
         self.sent.append((time.monotonic(), np.array(command[:4], dtype=np.float64)))
-        thrust = float(np.clip(command[0] / self.drone.max_collective_accel, 0.0, 1.0))
-        rates = flip(command[1:4])
-        rates[0] *= self.options.roll_sign
+        thrust = self.curve.throttle(command[0] / self.drone.max_collective_accel)
+        rates = flip(command[1:4]) * self._rate_gain
         self.send(attitude_target(sequence, thrust, rates, self.options.rate_flag,
                                   (self.options.system, self.options.component)))
 
@@ -414,14 +598,20 @@ class PeerLink:
                 "LOCAL_POSITION_NED and ATTITUDE); the mavlink backend needs it (round-1 "
                 "builds, `icarus sim-server` without --no-pose); docs/competition.md")
         self.stats.steps += 1
+        self.advance(command)
+        self._period_force = self._take_imu()
+
+    def advance(self, command: np.ndarray) -> None:
+        """One control period under ``command``, with or without a pose (the probe, the
+        wait for a race start)."""
         if self.lockstep:
             sequence = self._next_sequence()
             self.command(command, sequence)
             self._wait(lambda: sequence in self._answered, self.options.request_timeout,
                        f"step {sequence} (SET_ATTITUDE_TARGET, lockstep)")
+            self._keepalive(time.monotonic())
         else:
             self._step_wall_clock(command)
-        self._period_force = self._take_imu()
 
     def check_alive(self, now: float) -> None:
         """Raise ``LinkLost`` when telemetry or the heartbeat has stopped."""
@@ -528,4 +718,5 @@ def link_figures(stats: LinkStats) -> dict:
         "contact_episodes": stats.contact_episodes,
         "heartbeats": stats.heartbeats,
         "bad_packets": stats.bad_packets,
+        "nonfinite_telemetry": stats.nonfinite,
     }

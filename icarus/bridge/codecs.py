@@ -2,18 +2,25 @@
 Grand Prix simulator; second-hand, docs: ../../shared/design/COMPETITION.md).
 
 - **Race status**: the payload of a MAVLink ENCAPSULATED_DATA message, a type byte ``1``
-  then little-endian ``<Q q q I q>``: sim_boot_time_ms, race_start_boot_time_ms,
-  race_finish_time_ns (-1 until finished), active_gate_index, last_gate_race_time.
+  then little-endian ``<Q q q I q>``: sim_boot_time_ms, race_start_boot_time_ms (below 0
+  while no race has started; it may announce a start still ahead of the clock),
+  race_finish_time_ns (**since the simulator booted**, -1 until finished),
+  active_gate_index, last_gate_race_time (race time of the last gate, in seconds). A lap is
+  ``race_finish_time_ns / 1e9 - race_start_boot_time_ms / 1e3`` (the official example's
+  reading, second-hand).
+- **Track info**: ENCAPSULATED_DATA type byte ``2`` (gate poses; nulled in round 2). ICARUS
+  reads nothing from it, and keeps its own packets off that type.
 - **Camera**: 640x360 JPEG frames on UDP 5600, each sent as chunks; a chunk is a 24-byte
   little-endian header ``<I H H I I Q>`` (frame_id, chunk_id, total_chunks, jpeg_size,
   payload_size, sim_time_ns) and ``payload_size`` bytes of the JPEG. Every packet is sent
   twice, so the receiver de-duplicates by (frame_id, chunk_id); a frame is complete when
   all its chunks arrived; a newer complete frame makes older incomplete ones lost.
 - **Set state** (ICARUS's own, not the competition's): an ENCAPSULATED_DATA payload, type
-  byte ``2`` then little-endian ``<I I 13d>``: request id, random seed, then position NED
-  (m), quaternion (w, x, y, z) body FRD to NED, velocity NED (m/s) and body rates FRD
-  (rad/s), float64. ``icarus sim-server`` teleports its drone there (the
-  lockstep handshake of ``icarus.bridge.link``); the competition simulator does not know it.
+  byte ``0xC9`` (201, clear of the simulator's types) then little-endian ``<I I 13d>``:
+  request id, random seed, then position NED (m), quaternion (w, x, y, z) body FRD to
+  NED, velocity NED (m/s) and body rates FRD (rad/s), float64. ``icarus sim-server``
+  teleports its drone there (the lockstep handshake of ``icarus.bridge.link``); the
+  competition simulator does not know it.
 """
 
 from __future__ import annotations
@@ -22,7 +29,8 @@ import struct
 from dataclasses import dataclass, field
 
 RACE_STATUS_TYPE = 1
-SET_STATE_TYPE = 2
+TRACK_INFO_TYPE = 2  # the simulator's gate list (ignored)
+SET_STATE_TYPE = 0xC9  # ICARUS's teleport request
 _RACE = struct.Struct("<BQqqIq")
 _SET_STATE = struct.Struct("<BII13d")
 _CHUNK = struct.Struct("<IHHIIQ")
@@ -43,7 +51,19 @@ class RaceStatus:
 
     @property
     def finished(self) -> bool:
-        return self.race_finish_time_ns >= 0
+        return self.race_finish_time_ns >= 0 and self.race_start_boot_time_ms >= 0
+
+    @property
+    def started(self) -> bool:
+        """The race is on: a start time that the simulator's clock has reached."""
+        return 0 <= self.race_start_boot_time_ms <= self.sim_boot_time_ms
+
+    @property
+    def lap_time(self) -> float | None:
+        """Finish minus start, s (both on the simulator's boot clock); None until finished."""
+        if not self.finished:
+            return None
+        return self.race_finish_time_ns / 1e9 - self.race_start_boot_time_ms / 1e3
 
     def pack(self) -> bytes:
         return _RACE.pack(RACE_STATUS_TYPE, self.sim_boot_time_ms, self.race_start_boot_time_ms,

@@ -65,8 +65,9 @@ def failsafe(link: PeerLink, reason: str, descent_rate: float, duration: float,
     vz = float(pose.velocity[2]) if pose is not None else 0.0
     start = time.monotonic()
     if pose is not None:  # the commands sent since the last pose moved the drone on
-        sent = [(t, c) for t, c in link.sent if t > pose.arrival]
-        for (t, c), until in zip(sent, [t for t, _ in sent[1:]] + [start], strict=True):
+        sent = [(t, c) for t, c in link.sent if t > pose.arrival and np.isfinite(c).all()]
+        ends = [t for t, _ in sent[1:]] + [start]
+        for (t, c), until in zip(sent, ends, strict=True):
             roll += c[1] * (until - t)
             pitch += c[2] * (until - t)
             vz += (c[0] * math.cos(roll) * math.cos(pitch) - GRAVITY) * (until - t)
@@ -102,6 +103,22 @@ def failsafe(link: PeerLink, reason: str, descent_rate: float, duration: float,
             "landed": landed}
 
 
+def _await_finish(link: PeerLink, action: np.ndarray, env, seconds: float = 0.5) -> None:
+    """The env counted the last gate: hold the pilot's last command up to ``seconds`` for
+    the simulator's race status to say so (its word decides)."""
+    from ..control import action_to_command
+
+    command = action_to_command(np.asarray(action, dtype=np.float64)[None],
+                                env.drone_batch)[0]
+    for _ in range(max(1, int(seconds * link.control_hz))):
+        if link.finished_race is not None:
+            return
+        try:
+            link.advance(command)
+        except LinkLost:
+            return
+
+
 def fly(connect: str, policy: str = "scripted", track: str | None = None,
         drone: str | None = None, log: Path | None = None, seed: int = 0,
         episode_time: float | None = None, backend_options: dict | None = None,
@@ -120,9 +137,9 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
     settings = _pilot_env(policy)
     if settings.get("observation") == "deployable":
         raise IcarusUserError(
-            f"policy {policy} flies the deployable observation (camera gate corners); "
-            "ICARUS has no gate detector for the simulator's JPEG frames yet, so `icarus fly` "
-            "flies pilots of the race39, gate_frame or gate_pose observation (docs/competition.md)")
+            f"policy {policy} flies the deployable observation (camera gate corners); the "
+            "bridge does not feed camera frames to a pilot yet, so `icarus fly` flies pilots "
+            "of the race39, gate_frame or gate_pose observation (docs/competition.md)")
     track_obj = get_track(track or home_track(policy) or "straight-3")
     if drone is not None:
         settings["drone"] = drone
@@ -130,6 +147,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
         settings["episode_time"] = episode_time
     options = {**(backend_options or {}), "address": connect}
     options.setdefault("lockstep", False)
+    options["race_once"] = True  # one race: a reset after the finish would restart it
     env = make_env("mavlink", track_obj, num_envs=1, seed=seed, start_position_noise=0.0,
                    start_yaw_noise=0.0, backend_options=options, **settings)
     link: PeerLink = env.link
@@ -162,10 +180,15 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
             except LinkLost as exc:
                 reason = exc.reason
                 break
-            if terminated[0] or truncated[0]:  # the env has restarted: the log ends here
+            if link.finished_race is not None:  # the simulator's word: the race is done
+                outcome = "completed"
+                break
+            if terminated[0] or truncated[0]:  # the env's own view (advisory for a peer)
                 outcome = ("completed" if info["success"][0] else
                            f"crashed ({info['crash_cause'][0]})" if info["crashed"][0]
                            else "time limit")
+                if info["success"][0] and link.race is not None:
+                    _await_finish(link, action[0], env)
                 break
             rows["action"].append(action[0])
             record()
@@ -188,9 +211,12 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
                         np.r_[True, np.zeros(steps, dtype=bool)])
         rec.write_csv(Path(log))
     peer = link.finished_race
-    lap_peer = None if peer is None else peer.race_finish_time_ns / 1e9
+    lap_peer = None if peer is None else peer.lap_time
     lap_env = float(info["lap_time"][0]) if info and np.isfinite(info["lap_time"][0]) else None
-    completed = outcome == "completed" or peer is not None
+    # a simulator that sends a race status decides completion; the env's count is advisory
+    completed = peer is not None if link.race is not None else outcome == "completed"
+    if link.race is not None and outcome == "completed" and peer is None:
+        outcome = "not finished (the simulator's race status)"
     figures = link_figures(link.stats)
     return {
         "completed": bool(completed),
@@ -199,6 +225,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
         "lap_time_env": lap_env,
         "outcome": outcome,
         "gates_passed": int(info["gates_passed"][0]) if info else 0,
+        "gates_passed_peer": None if link.race is None else int(link.race.active_gate_index),
         "failsafe": safe,
         **figures,
         "seconds_flown": flown,
