@@ -17,6 +17,23 @@ TOTAL_ENV_STEPS = 100_000
 NUM_ENVS = 64
 
 
+def _fuzzable() -> list[str]:
+    """The backends fuzzed here: a backend that needs a peer to talk to (mavlink) is flown
+    by its own tests against sim-server, so the budget is shared by the others."""
+    from icarus.registry import get_backend
+
+    return [b for b in backend_names() if not getattr(get_backend(b), "requires_simulator", None)]
+
+
+def _steps_per_backend() -> int:
+    return -(-TOTAL_ENV_STEPS // (len(_fuzzable()) * NUM_ENVS))  # control periods, rounded up
+
+
+def test_the_fuzz_budget_adds_up_to_the_promised_total():
+    assert len(_fuzzable()) >= 2
+    assert len(_fuzzable()) * _steps_per_backend() * NUM_ENVS >= TOTAL_ENV_STEPS
+
+
 def adversarial(step: int, rng: np.random.Generator, n: int) -> np.ndarray:
     """Cycle through the kinds of actions a broken or hostile policy produces."""
     kind = step % 5
@@ -43,20 +60,21 @@ def test_fuzz_backend(backend, tmp_path, monkeypatch):
         # check-backend's robustness check runs through it there
         pytest.skip(get_backend(backend).requires_simulator)
     monkeypatch.chdir(tmp_path)  # engines may log warnings (MUJOCO_LOG.TXT) into the cwd
-    per_backend = TOTAL_ENV_STEPS // len(backend_names())
     env = icarus.make_env(backend, "circle-8", num_envs=NUM_ENVS, seed=0,
                           random_start_gate=True, start_position_noise=0.5,
                           start_yaw_noise=3.0)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
-    steps = per_backend // NUM_ENVS + 1
-    position = OBS_LAYOUT["position"]
+    steps = _steps_per_backend()
+    position, clock = OBS_LAYOUT["position"], OBS_LAYOUT["time_fraction"].start
     low, high = np.array(env.track.arena_min), np.array(env.track.arena_max)
     radius = env.drone.collision_radius
     ended, steps_in_ended = 0, 0
     causes: set[str] = set()
+    env_steps = 0  # counted as they run
     for step in range(steps):
         obs, reward, term, trunc, info = env.step(adversarial(step, rng, NUM_ENVS))
+        env_steps += len(obs)
         assert np.isfinite(obs).all(), f"non-finite observation at step {step}"
         assert np.isfinite(reward).all(), f"non-finite reward at step {step}"
         for part in info["reward_components"].values():
@@ -68,7 +86,7 @@ def test_fuzz_backend(backend, tmp_path, monkeypatch):
                                   .sum())
             final = info["final_obs"]
             assert np.isfinite(final[done]).all()
-            assert (obs[done, 37] == 0.0).all()  # the next episode starts at time 0
+            assert (obs[done, clock] == 0.0).all()  # the next episode starts at time 0
             for i in np.flatnonzero(done):
                 cause, where = info["crash_cause"][i], final[i, position].astype(float)
                 causes.add(cause)
@@ -81,6 +99,7 @@ def test_fuzz_backend(backend, tmp_path, monkeypatch):
                 elif cause == "out_of_arena":
                     assert ((where < low + 1e-5) | (where > high - 1e-5)).any(), where
     # every env-step is in exactly one episode: the ended ones plus the ones still flying
-    flying = int(np.round(obs[:, 37].astype(float) * env.max_steps).sum())
-    assert steps_in_ended + flying == steps * NUM_ENVS
+    flying = int(np.round(obs[:, clock].astype(float) * env.max_steps).sum())
+    assert steps_in_ended + flying == env_steps
+    assert env_steps * len(_fuzzable()) >= TOTAL_ENV_STEPS  # this backend's share, run
     assert ended > 0 and "ground" in causes  # the cause checks above did run
