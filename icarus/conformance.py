@@ -9,6 +9,14 @@ what the ICARUS reference model of that drone does
 (``icarus.dynamics.reference``: idle thrust, drag, motor lag, latency and the
 rate loop included), so a backend described by a correct drone file passes
 and a wrong description fails with the measured figure.
+
+For an engine backend (MuJoCo, PyBullet) the backend and the reference run the same
+shared drone model (``icarus.dynamics``; the reference flies ``DroneDynamics``), so
+``free_fall``, ``rate_step`` and ``parity`` are *plumbing checks*: they show the model
+is wired in and integrated right, not that the model is a good drone. For a simulator
+with its own airframe (a backend with a ``default_drone``: its fitted drone file) they
+test the file against the simulator, and parity with MuJoCo flying that file has a
+loose bound that can fail (``SIMULATOR_PARITY_M``).
 ``tests/test_contract.py`` runs every check on every registered backend, so a new
 backend gets the whole suite by being registered.
 """
@@ -31,6 +39,26 @@ from .tracks import Gate, Track
 
 #: A backend's own settings for the envs a check builds (a simulator's address).
 Options = dict | None
+
+#: Parity bound for a simulator with its own airframe, flown against MuJoCo running the
+#: simulator's fitted drone file: the open-loop position gap at 1 s (m). Measured on
+#: crazyflow (docs/results.md): its sysid-fitted file 28 mm; files that do not describe it
+#: 203 mm (aigp), 288 mm (racer), 290 mm (the ideal crazyflie preset). 0.5 m would pass
+#: them all, so the bound sits at 3.5x the fitted figure and half the nearest wrong one.
+SIMULATOR_PARITY_M = 0.1
+PLUMBING = "plumbing check (the backend runs the shared drone model the reference flies)"
+
+
+def runs_shared_model(backend: str) -> bool:
+    """Whether ``backend`` flies ICARUS's own drone model (an engine backend), so that
+    comparing it with the reference model checks plumbing, not the model."""
+    from .registry import get_backend
+
+    return not get_backend(backend).default_drone
+
+
+def _label(backend: str, figure: str) -> str:
+    return f"{PLUMBING}: {figure}" if runs_shared_model(backend) else figure
 
 
 @dataclass
@@ -233,8 +261,8 @@ def check_free_fall(backend: str, drone: DroneParams = RACER,
     imu_err = float(np.linalg.norm(imu - imu_expected))
     return CheckResult(
         "free_fall", err < 0.02 and imu_err < 0.2,
-        f"fall {measured:.3f} m/s^2 (reference {expected:.3f}, {100 * err:.2f} % of g), "
-        f"|IMU - reference| {imu_err:.3f} m/s^2",
+        _label(backend, f"fall {measured:.3f} m/s^2 (reference {expected:.3f}, "
+                        f"{100 * err:.2f} % of g), |IMU - reference| {imu_err:.3f} m/s^2"),
     )
 
 
@@ -256,8 +284,8 @@ def check_rate_step(backend: str, drone: DroneParams = RACER,
     rise = f"{1000 * (half + 1) * env.control_dt:.0f} ms" if half >= 0 else "never"
     return CheckResult(
         "rate_step", bool(worst < 0.1 * rate),
-        f"max deviation from the reference {worst:.3f} rad/s (step {rate:.1f} rad/s; "
-        f"reference reaches half of it by {rise})",
+        _label(backend, f"max deviation from the reference {worst:.3f} rad/s (step "
+                        f"{rate:.1f} rad/s; reference reaches half of it by {rise})"),
     )
 
 
@@ -353,12 +381,16 @@ def check_parity(backend: str, drone: DroneParams = RACER,
     result = compare_backends(reference, backend, drone=drone)
     ok, problems = result.within()
     at = result.at(1.0)
-    return CheckResult(
-        "parity", ok,
-        f"vs {reference} by 1 s: position {1000 * at['position_m']:.2f} mm, "
-        f"attitude {1000 * at['attitude_rad']:.2f} mrad",
-        "; ".join(problems),
-    )
+    figure = (f"vs {reference} by 1 s: position {1000 * at['position_m']:.2f} mm, "
+              f"attitude {1000 * at['attitude_rad']:.2f} mrad")
+    if not runs_shared_model(backend):
+        # a simulator's own physics against the reference engine flying its fitted file
+        ok = bool(at["position_m"] <= SIMULATOR_PARITY_M)
+        problems = [] if ok else [f"position {at['position_m']:.3f} m by 1 s, bound "
+                                  f"{SIMULATOR_PARITY_M} m for a simulator after sysid"]
+        return CheckResult("parity", ok, f"{figure} (bound {SIMULATOR_PARITY_M} m)",
+                           "; ".join(problems))
+    return CheckResult("parity", ok, _label(backend, figure), "; ".join(problems))
 
 
 CHECKS: dict[str, Callable[..., CheckResult]] = {
@@ -388,3 +420,35 @@ def run_check(backend: str, name: str, drone: DroneParams = RACER,
         return CHECKS[name](backend, drone)
     except Exception as exc:  # a conformance failure, reported, not raised
         return CheckResult(name, False, "raised", f"{type(exc).__name__}: {exc}")
+
+
+@dataclass
+class Verdict:
+    """The suite's outcome for one backend: each check's result and, where the backend
+    declares its failure a known deviation, that declaration."""
+
+    rows: list[tuple[CheckResult, str | None]]
+
+    @property
+    def known(self) -> int:
+        return sum(not r.passed and bool(declared) for r, declared in self.rows)
+
+    @property
+    def failures(self) -> int:
+        return sum(not r.passed and not declared for r, declared in self.rows)
+
+    @property
+    def passed(self) -> int:
+        return len(self.rows) - self.failures - self.known
+
+
+def judge(backend_cls: type, results: list[CheckResult], drone_given: bool) -> Verdict:
+    """Which failures count: a failure the backend declares in ``known_deviations`` is
+    known, not failed, but only for the backend's own drone (a ``--drone`` the caller
+    gave is checked as it is). Every other failure counts, parity included: a simulator's
+    parity is held to its own loose bound by ``check_parity``, not excused here."""
+    rows = []
+    for result in results:
+        declared = None if drone_given else backend_cls.known_deviations.get(result.name)
+        rows.append((result, declared))
+    return Verdict(rows)

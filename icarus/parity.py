@@ -12,6 +12,10 @@ differences at every control step.
 Open loop is the strict test: nothing corrects a difference once it
 appears, so the differences measure what the engines disagree on
 (integrator, force application, frame conversions), not what a pilot hides.
+MuJoCo and PyBullet both run the shared drone model (``icarus.dynamics``), so their
+parity is a plumbing check: it shows both wire the model in and integrate it alike, not
+that the model is a good drone. A simulator with its own airframe is held to the loose
+bound of ``icarus.conformance.SIMULATOR_PARITY_M`` instead of these tolerances.
 An attitude difference ``d_theta`` grows into a position difference of about
 ``g d_theta t^2 / 2``, which is why the tolerances are stated at 1 s and at
 the end of the 2 s sequence separately; see docs/results.md, "Backend parity".

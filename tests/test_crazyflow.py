@@ -109,17 +109,24 @@ def test_the_shipped_crazyflow_pilots_fly_crazyflow(name, track):
     assert successes >= pass_mark(_recorded_rate(RECORDED[name]), episodes)
 
 
-def test_parity_with_mujoco_is_a_figure_not_a_pass_mark_for_a_simulator():
-    """crazyflow flies its own airframe and rate loop: --parity reports the gap and the
-    run still passes (an engine backend outside the tolerance would fail)."""
+def test_parity_with_mujoco_has_a_loose_bound_that_can_fail():
+    """crazyflow flies its own airframe and rate loop: with its fitted drone file MuJoCo
+    flies the same open-loop sequence within the simulator bound (0.1 m by 1 s: 28 mm
+    measured), and with a drone file that does not describe it (the ideal crazyflie preset,
+    290 mm) parity fails and the run exits 1."""
     from typer.testing import CliRunner
 
     from icarus.cli import app
+    from icarus.conformance import SIMULATOR_PARITY_M
 
-    result = CliRunner().invoke(app, ["check-backend", "crazyflow", "--check", "spaces",
-                                      "--parity"])
+    assert SIMULATOR_PARITY_M == 0.1
+    result = CliRunner().invoke(app, ["check-backend", "crazyflow", "--check", "parity"])
     assert result.exit_code == 0, result.stdout
-    assert "FAIL parity" in result.stdout and "informational" in result.stdout
+    assert "PASS parity" in result.stdout and "bound 0.1 m" in result.stdout
+    wrong = CliRunner().invoke(app, ["check-backend", "crazyflow", "--check", "parity",
+                                     "--drone", "crazyflie"])
+    assert wrong.exit_code == 1, wrong.stdout
+    assert "FAIL parity" in wrong.stdout and "informational" not in wrong.stdout
 
 
 @pytest.fixture(scope="module")
