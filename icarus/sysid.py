@@ -379,6 +379,24 @@ class FitResult:
                 "thrust_latency_steps": self.thrust_delay_steps}
 
 
+def fit_table(result: FitResult, guess: DroneParams) -> list[dict[str, Any]]:
+    """One row per fitted field: its value, one standard deviation and where the fit
+    started (the guess drone's figure, by the drone file's field names)."""
+    start = guess.to_dict()
+    renamed = {"motor_time_constant_down": guess.motor_time_constant_falling,
+               "thrust_latency": guess.thrust_delay, "thrust_saturation": 1.0}
+    rows = []
+    for name, value in result.values.items():
+        base = name.rsplit("_", 1)
+        if len(base) == 2 and base[1] in "xyz" and base[0] in start:
+            start_value = start[base[0]]["xyz".index(base[1])]
+        else:
+            start_value = renamed.get(name, start.get(name))
+        rows.append({"field": name, "fitted": value, "std": result.std[name],
+                     "guess": start_value})
+    return rows
+
+
 def _residuals(rec: Recording, spec: np.ndarray, gyro: np.ndarray,
                scale: tuple[float, float], channels: str = "fg") -> np.ndarray:
     """(P, m) weighted residuals of each parameter row (``channels``: f = specific force,

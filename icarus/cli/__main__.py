@@ -1,0 +1,5 @@
+"""``python -m icarus.cli``: the same as the ``icarus`` command."""
+
+from . import main
+
+main()
