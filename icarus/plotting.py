@@ -269,7 +269,9 @@ def plot_laps(
     legend_cols = min(n_legend, 6)
     legend_rows = math.ceil(n_legend / legend_cols)
 
-    fig, top, side, cax = _setup_views(plt, track, paths, 10.0, dpi, legend_rows=legend_rows)
+    # the views fit the optimal path too (a faster line can swing wider than the flights)
+    shown = paths + ([np.asarray(optimal["position"])] if optimal is not None else [])
+    fig, top, side, cax = _setup_views(plt, track, shown, 10.0, dpi, legend_rows=legend_rows)
     _draw_gates_top(top, track)
     _draw_gates_side(side, track)
     sp = track.start_position

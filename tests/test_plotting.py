@@ -181,3 +181,31 @@ def test_learning_curves_errors(tmp_path):
     assert proc.returncode == 2
     assert "no TensorBoard event files" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_lap_plot_views_fit_the_optimal_path(tmp_path, flown, monkeypatch):
+    """An optimal path that swings wider than the flown ones (here 3.5 m to the side and
+    2.5 m above the gates) stays inside both views, as the flights do."""
+    import icarus.plotting as plotting
+
+    track, results, report = flown
+    views = []
+    real = plotting._setup_views
+
+    def setup(*args, **kwargs):
+        views.append(real(*args, **kwargs))
+        return views[-1]
+
+    monkeypatch.setattr(plotting, "_setup_views", setup)
+    gates = np.array([g.position for g in track.gates])
+    wide = np.linspace(gates[0], gates[-1], 50) + np.array([0.0, 3.5, 2.5])  # in the arena
+    flights = np.concatenate([r.path for r in results])
+    assert wide[:, 1].max() > flights[:, 1].max() + 2.5  # outside the flights' box
+    optimal = {"position": wide, "comparison": {"time_lost": [0.1, 0.2, 0.3]}}
+    out = plot_laps(track, results, report, tmp_path / "optimal.png", optimal=optimal)
+    _check_image(out, "PNG", width=1000)
+    _, top, side, _ = views[-1]
+    for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        assert x0 <= wide[:, i].min() and wide[:, i].max() <= x1
+        assert y0 <= wide[:, j].min() and wide[:, j].max() <= y1
