@@ -257,10 +257,13 @@ class PeerLink:
         if now - self._sent_heartbeat >= 0.5:  # >= 2 Hz, as the simulator asks
             self.send(heartbeat())
             self._sent_heartbeat = now
-        if self.options.arm and not self.armed and self.last_heartbeat is not None \
-                and now - self._sent_arm >= 0.4:  # re-arm until it latches, as the example
-            self._command_long(ARM_COMMAND, 1.0)
-            self._sent_arm = now
+        if self.options.arm and not self.armed and self.last_heartbeat is not None:
+            # re-arm every 0.4 s until it latches, as the example (lockstep: simulated s)
+            clock = (self.race.sim_boot_time_ms / 1e3 if self.lockstep and self.race
+                     else now)
+            if abs(clock - self._sent_arm) >= 0.4:
+                self._command_long(ARM_COMMAND, 1.0)
+                self._sent_arm = clock
 
     def poll(self, timeout: float = 0.0) -> int:
         """Read what arrived within ``timeout`` s; returns the number of messages."""
@@ -560,9 +563,10 @@ class PeerLink:
         self.finished_race = None
         self.armed = False  # a reset may disarm: re-arm until the HEARTBEAT says armed
         self._command_long(code)
+        self._sent_arm = -math.inf
         end = time.monotonic() + o.settle_timeout
         idle = np.zeros(4)
-        while not race_settled(before, self.race):
+        while not (race_settled(before, self.race) and (self.armed or not o.arm)):
             ack = self._acks.get(code)
             if ack is not None and ack.result != mavlink.MAV_RESULT_ACCEPTED:
                 raise IcarusUserError(
@@ -573,6 +577,9 @@ class PeerLink:
                 seen = "no race status" if self.race is None else (
                     f"race start {self.race.race_start_boot_time_ms} ms, clock "
                     f"{self.race.sim_boot_time_ms} ms")
+                if race_settled(before, self.race):
+                    seen += "; it never reported armed (backend option arm=false if it has "
+                    seen += "no arming)"
                 raise IcarusUserError(
                     f"the simulator at {self.name} did not start a new race within "
                     f"{o.settle_timeout:g} s of the reset (command {code}; {seen}); check "

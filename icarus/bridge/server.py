@@ -15,7 +15,7 @@ it also answers any other address it hears from (lockstep: one drone per client 
 
 Two clocks: **real time** (ticks on the wall clock; one drone) and **lockstep** (advanced
 only by the handshake of ``icarus.bridge.link``; 50 Hz commands on 120 Hz physics take the
-alternating 2, 3, 2, 3, 2 ticks of ``world.period_ticks``).
+alternating 2, 2, 3, 2, 3 ticks of ``world.period_ticks``).
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ class SimServer:
         self.client = (client_host, cfg.client_port) if cfg.client_port else None
         self._stop = threading.Event()
         self.sessions: dict[tuple[str, int], World] = {}
+        self.ended: list[dict] = []  # lockstep: the summary of each session that ended
         self.clients: dict[tuple[str, int], float] = {}
         self.world: World | None = None if cfg.lockstep else World(cfg, cfg.seed)
         self.muted = False
@@ -292,6 +293,7 @@ class SimServer:
         if control_hz <= 0:  # the client ends its session
             old = self.sessions.pop(sender, None)
             if old is not None:
+                self.ended = [*self.ended[-7:], old.summary()]
                 old.env.close()
             return
         wants_lockstep = message.param2 > 0.5

@@ -141,7 +141,7 @@ class _Every:
 
 def period_ticks(physics_hz: int, control_hz: int, k: int) -> int:
     """Physics ticks of control period ``k``: ``floor((k+1) r) - floor(k r)``, ``r =
-    physics_hz / control_hz`` (120 Hz under 50 Hz commands: 2, 3, 2, 3, 2), as
+    physics_hz / control_hz`` (120 Hz under 50 Hz commands: 2, 2, 3, 2, 3), as
     ``DroneRacingEnv.native_steps`` schedules a simulator with a rate of its own."""
     r = physics_hz / control_hz
     return int(math.floor((k + 1) * r + 1e-9) - math.floor(k * r + 1e-9))
@@ -229,7 +229,14 @@ class World:
         if self.cfg.strict:
             self.armed = False
             self.settled_ns = self.time_ns + int(self.cfg.settle_time * 1e9)
-            self.go_ns = self.settled_ns + int(self.cfg.countdown * 1e9)
+            go_ms = math.ceil((self.settled_ns + self.cfg.countdown * 1e9) / 1e6)
+            self.go_ns = go_ms * 1_000_000  # on a ms: the clock reads it only once it is GO
+
+    def summary(self) -> dict:
+        """What this drone's race came to (for a test or a log)."""
+        return {"false_start": self.false_start, "ignored_commands": self.ignored_commands,
+                "gates": self.course_index, "finished": self.finish_ns >= 0,
+                "armed": self.armed}
 
     def arm(self, on: bool) -> None:
         self.armed = bool(on)
@@ -271,7 +278,7 @@ class World:
             return
         if self.time_ns >= self.settled_ns:
             self.race_start_ms = self.go_ns // 1_000_000  # announced ahead of the clock
-        if self.waiting and self.time_ns >= self.go_ns:
+        if self.waiting and self.time_ns >= self.go_ns:  # GO from the tick the clock reads it
             self.waiting = False
             self.race_start_ns = self.go_ns
 
@@ -315,6 +322,8 @@ class World:
             self.state = state
         else:
             self.time_ns += self.tick_ns
+            if self.cfg.strict:  # the telemetry of this tick already says GO: so does the drone
+                self._strict_clock()
         return self.timed_messages()
 
     def advance_period(self) -> list:
