@@ -185,6 +185,7 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     """Fly the exported pilot on the run's final track and config; write ``eval.json``."""
     from .. import make_env
     from ..evaluation import evaluate, summarize, write_report
+    from ..evaluation.episodes import start_mode
     from ..policies.pilots import NumpyPilot
 
     c = run.config
@@ -197,8 +198,9 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
         track_name = flown[0]
     else:
         flown, track_name = None, track
-    # starts on a lap are a training aid: the report flies from the track's start
-    env_config = c.env.model_copy(update={"start_trajectory": None})
+    # starts on a lap or at a random gate are training aids: the report flies laps from
+    # the track's start (and says so in its ``start`` key)
+    env_config = c.env.model_copy(update={"start_trajectory": None, "random_start_gate": False})
     results = evaluate(
         lambda n: make_env(c.train.backend, track_name, num_envs=n, seed=seed,
                            config=env_config),
@@ -210,6 +212,7 @@ def evaluate_run(run: Run, episodes: int, seed: int = 12345) -> dict[str, Any]:
     report = summarize(results, {
         "policy": str(pilot_path), "backend": c.train.backend, "track": track, "seed": seed,
         "drone": c.env.drone_name, "episode_time": c.env.episode_time,
+        "start": start_mode(env_config),
         "train_steps": run.steps, "train_wall_time_s": round(run.wall_time, 1),
         "curriculum": run.curriculum.state_dict() if run.curriculum else None,
     })
