@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .tracks import TrackBatch
+from .tracks.batch import TrackBatch  # the module, not the package: no import circle
 
 # Crash causes, as integer codes in arrays and as names in ``info``.
 CRASH_NONE, CRASH_GROUND, CRASH_GATE, CRASH_ARENA, CRASH_NONFINITE = range(5)

@@ -14,8 +14,7 @@ from icarus.errors import IcarusUserError
 from icarus.observation import DEPLOYABLE_LAYOUT
 from icarus.render import CourseRenderer, _gl_context, decode_jpeg, encode_jpeg
 from icarus.state import euler_to_quat, quat_to_rotmat
-from icarus.tracks import Gate
-from icarus.tracks.builtin import get_track
+from icarus.tracks import Gate, get_track
 
 CAM = CameraConfig()
 LEVEL = euler_to_quat(np.zeros((1, 3)))[0]

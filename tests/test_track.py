@@ -126,7 +126,7 @@ AWKWARD = ['Bob\'s "track"', "back\\slash [x] = {y}", "tab\tand\nnewline", "Ã¼nÃ
 
 
 def _every_builtin_and_generated_track() -> list[str]:
-    from icarus.tracks.builtin import _FAMILIES, _FIXED
+    from icarus.tracks.names import _FAMILIES, _FIXED
 
     names = [f"{family}-{n}" for family in _FAMILIES for n in (3, 7)]
     return names + list(_FIXED) + [f"random-{n}-seed{s}" for n, s in ((4, 1), (9, 12))]

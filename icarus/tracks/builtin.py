@@ -4,14 +4,11 @@
 from __future__ import annotations
 
 import math
-import re
-from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import IcarusUserError
-from .model import Gate, Track, load_track_file
+from .model import Gate, Track, orient_gates
 
 GATE_SPACING = 5.0  # m between successive gates on generated tracks
 RACE_ALTITUDE = 1.5  # m
@@ -115,7 +112,6 @@ def grandprix_17() -> Track:
     (docs/tracks.md; not an official map): legs 8.3-22.5 m (median 15.3), turns up to
     76.5 degrees (mean 32) with 10-12 m exits after the sharpest, an 11 m climb over the
     first 8 gates, gate 12 leaning 22 degrees; gates 1.5 m inside, 2.7 m outside."""
-    from .generator import _orient
 
     legs = [12.0, 15.3, 18.2, 15.8, 16.8, 20.4, 15.3, 13.2, 22.5, 8.3, 11.0, 16.5, 14.6,
             17.3, 12.4, 10.5, 10.9]  # start -> gate 0, gate 0 -> gate 1, ...; 251.0 m
@@ -134,7 +130,7 @@ def grandprix_17() -> Track:
                       "roll": math.radians(22.0) if i == 12 else 0.0, "split": None})
         if i < len(turns):
             heading += math.radians(turns[i])
-    gates = _orient(specs, np.array([0.0, 0.0, 2.0]))
+    gates = orient_gates(specs, np.array([0.0, 0.0, 2.0]))
     xy = np.array([g.position[:2] for g in gates] + [[0.0, 0.0]])
     lo, hi = xy.min(axis=0) - 8.0, xy.max(axis=0) + 8.0
     return Track(
@@ -201,85 +197,3 @@ def random_track(n: int, seed: int = 0) -> Track:
                 arena_max=(float(hi[0]), float(hi[1]), 5.0),
             )
     raise IcarusUserError(f"could not place {n} random gates with seed {seed}; try another seed")
-
-
-MAX_GENERATED_GATES = 50
-
-# name pattern -> (generator, help). Generators take the gate count (and seed).
-_FAMILIES: dict[str, tuple[Callable[..., Track], str]] = {
-    "straight": (straight, "N gates in a line, 5 m apart"),
-    "slalom": (slalom, "N gates alternating left and right"),
-    "circle": (circle, "N gates on a circle, counter-clockwise"),
-    "random": (random_track, "N gates by a seeded random walk (random-N-seedS)"),
-}
-_FIXED: dict[str, Callable[[], Track]] = {"split-s": split_s, "grandprix-17": grandprix_17,
-                                          "hover": hover}
-_GENERATED_RE = re.compile(r"^gen-seed(?P<seed>\d+)$")
-_OTHER_GENERATED_RE = re.compile(r"^gen-(?P<digest>[0-9a-f]{6})-seed(?P<seed>\d+)$")
-_FAMILY_RE = re.compile(r"^(?P<family>[a-z]+)-(?P<n>\d+)(?:-seed(?P<seed>\d+))?$")
-
-
-def builtin_track_names() -> list[str]:
-    """Names to show users; families with their gate count as N."""
-    return [f"{family}-N" for family in _FAMILIES] + list(_FIXED) + ["gen-seedS"]
-
-
-def builtin_track_help() -> dict[str, str]:
-    out = {f"{family}-N": text for family, (_, text) in _FAMILIES.items()}
-    out.update({name: (fn.__doc__ or "").split("\n")[0] for name, fn in _FIXED.items()})
-    out["gen-seedS"] = ("the procedural generator's track of seed S at its default difficulty "
-                        "(3-20 gates, turns, climbs, split-S, leaning gates; docs/tracks.md)")
-    return out
-
-
-def get_track(name_or_path: str | Path | Track) -> Track:
-    """A built-in track by name, or a track read from a TOML file."""
-    from ..errors import did_you_mean
-
-    if isinstance(name_or_path, Track):
-        return name_or_path
-    name = str(name_or_path)
-    if name in _FIXED:
-        return _FIXED[name]()
-    generated = _GENERATED_RE.match(name)
-    if generated:
-        from .generator import generate
-
-        return generate(seed=int(generated["seed"]))[0]
-    other = _OTHER_GENERATED_RE.match(name)
-    if other:
-        raise IcarusUserError(
-            f"track {name!r} is seed {other['seed']} of a generator config other than the "
-            f"default (settings digest {other['digest']}), which its name cannot rebuild; "
-            f"fly gen-seed{other['seed']} (the default config's), write it with `icarus "
-            "tracks generate --config RUN_CONFIG --out DIR` and give the TOML file, or "
-            "evaluate the run with --tracks generated")
-    match = _FAMILY_RE.match(name)
-    if match and match["family"] in _FAMILIES:
-        n = int(match["n"])
-        if not 1 <= n <= MAX_GENERATED_GATES:
-            raise IcarusUserError(
-                f"track {name!r}: gate count must be 1..{MAX_GENERATED_GATES}, got {n}"
-            )
-        generator = _FAMILIES[match["family"]][0]
-        if match["seed"] is not None:
-            if match["family"] != "random":
-                raise IcarusUserError(f"track {name!r}: only random-N takes a -seedS suffix")
-            return generator(n, int(match["seed"]))
-        return generator(n)
-    if name == "generated":
-        raise IcarusUserError(
-            "track 'generated' is a track per episode, not one track: train with [train] "
-            "track = 'generated', evaluate with icarus eval --tracks generated --count N "
-            "--seed S, or fly one generated track by name (gen-seed7)")
-    path = Path(name)
-    if path.suffix == ".toml" or path.exists():
-        return load_track_file(path)
-    examples = [f"{f}-{n}" for f in _FAMILIES for n in (3, 5, 8, 10)] + list(_FIXED)
-    close = did_you_mean(name, examples).rpartition(" (")[2]
-    hint = f" ({close}" if "did you mean" in close else ""
-    raise IcarusUserError(
-        f"unknown track {name!r}: not a built-in name and not a .toml file; built-in: "
-        f"{', '.join(builtin_track_names())} (N = gate count){hint}"
-    )
-

@@ -44,7 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from ..errors import IcarusUserError
 from ..state import GRAVITY
-from .model import MAX_LEAN, Gate, Track
+from .model import Gate, Track, orient_gates
 
 REASONS = ("arena", "model", "start", "approach", "line", "feasible")
 MAX_ATTEMPTS = 1000
@@ -200,31 +200,6 @@ def _draw_course(config: GeneratorConfig, rng: np.random.Generator):
     return gates, z0
 
 
-def _orient(gates: list[dict], start: np.ndarray) -> list[Gate]:
-    """Gates facing along the racing line: yaw and pitch of the bisector of each gate's legs."""
-    points = [start] + [g["position"] for g in gates]
-    out = []
-    for i, g in enumerate(gates):
-        if g["yaw"] is not None:
-            yaw, pitch = g["yaw"], 0.0
-        else:
-            inc = points[i + 1] - points[i]
-            inc = inc / np.linalg.norm(inc)
-            if i + 1 < len(gates) and gates[i + 1]["split"] is None:
-                out_leg = points[i + 2] - points[i + 1]
-                tangent = inc + out_leg / np.linalg.norm(out_leg)
-            else:
-                tangent = inc
-            if np.linalg.norm(tangent) < 1e-6:  # a reversal: face the incoming leg
-                tangent = inc
-            tangent = tangent / np.linalg.norm(tangent)
-            yaw = math.atan2(tangent[1], tangent[0])
-            pitch = float(np.clip(-math.asin(np.clip(tangent[2], -1, 1)), -MAX_LEAN, MAX_LEAN))
-        out.append(Gate(position=tuple(float(v) for v in g["position"]), yaw=yaw, pitch=pitch,
-                        roll=g.get("roll", 0.0), size=g["size"], frame_width=g["frame"]))
-    return out
-
-
 def is_reversal(a: Gate, b: Gate) -> bool:
     """A split-S pair: ``b`` stands (about) below or above ``a`` and faces the other way."""
     apart = np.subtract(a.position, b.position)
@@ -347,7 +322,7 @@ def generate(config: GeneratorConfig | None = None, seed: int = 0, name: str | N
         specs, z0 = _draw_course(config, rng)
         heading = float(rng.uniform(-math.pi, math.pi))
         start = np.array([0.0, 0.0, z0])
-        gates = _orient(specs, start)
+        gates = orient_gates(specs, start)
         pts = np.array([start] + [g["position"] for g in specs])
         c, s = math.cos(heading), math.sin(heading)
         rot = np.array([[c, -s], [s, c]])

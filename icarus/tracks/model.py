@@ -207,3 +207,30 @@ def load_track_file(path: Path) -> Track:
     from ..files import load_toml_model
 
     return load_toml_model(path, Track, "track", "; see docs/tracks.md for the format")
+
+
+def orient_gates(gates: list[dict], start: np.ndarray) -> list[Gate]:
+    """Gates facing along the racing line from ``start``: yaw and pitch of the bisector of
+    each gate's legs (a gate spec with a ``yaw`` keeps it; ``split`` marks a split-S gate
+    whose outgoing leg is not a leg of the line)."""
+    points = [start] + [g["position"] for g in gates]
+    out = []
+    for i, g in enumerate(gates):
+        if g["yaw"] is not None:
+            yaw, pitch = g["yaw"], 0.0
+        else:
+            inc = points[i + 1] - points[i]
+            inc = inc / np.linalg.norm(inc)
+            if i + 1 < len(gates) and gates[i + 1]["split"] is None:
+                out_leg = points[i + 2] - points[i + 1]
+                tangent = inc + out_leg / np.linalg.norm(out_leg)
+            else:
+                tangent = inc
+            if np.linalg.norm(tangent) < 1e-6:  # a reversal: face the incoming leg
+                tangent = inc
+            tangent = tangent / np.linalg.norm(tangent)
+            yaw = math.atan2(tangent[1], tangent[0])
+            pitch = float(np.clip(-math.asin(np.clip(tangent[2], -1, 1)), -MAX_LEAN, MAX_LEAN))
+        out.append(Gate(position=tuple(float(v) for v in g["position"]), yaw=yaw, pitch=pitch,
+                        roll=g.get("roll", 0.0), size=g["size"], frame_width=g["frame"]))
+    return out

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import IcarusUserError
-from .builtin import get_track
 from .model import Track
+from .names import get_track
 
 
 @dataclass
