@@ -44,7 +44,7 @@ NAMED_POLICIES: dict[str, Callable[[DroneRacingEnv], Any] | None] = {
 
 def shipped_pilots() -> list[dict[str, Any]]:
     """What each shipped pilot was made for: name, drone, track, backend, observation,
-    intended_for (the backends it is meant to fly)."""
+    intended_for (the backends it is meant to fly), episode_time (its file's, or None)."""
     import json
 
     import numpy as np
@@ -59,6 +59,7 @@ def shipped_pilots() -> list[dict[str, Any]]:
                     "observation": meta.get("observation", "race39"),
                     "control_hz": meta.get("control_hz"),
                     "intended_for": meta.get("intended_for", [meta.get("backend")]),
+                    "episode_time": meta.get("env_defaults", {}).get("episode_time"),
                     "command": meta.get("command")})
     return out
 
