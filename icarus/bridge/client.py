@@ -372,7 +372,6 @@ class PeerLink:
                 except PacketError:
                     self.stats.bad_packets += 1
                     return
-                self.last_telemetry = arrival
                 self.race = status
                 if m.seqnr:  # the answer to request m.seqnr (0: the periodic stream)
                     self._answered.append(m.seqnr)
@@ -380,13 +379,11 @@ class PeerLink:
                     self.finished_race = status
                 self._peer_clock(status.sim_boot_time_ms / 1e3, arrival)
         elif kind == "COLLISION":
-            self.last_telemetry = arrival
             self.stats.collisions += 1
             if self._last_contact is None or arrival - self._last_contact > 0.1:
                 self.stats.contact_episodes += 1
             self._last_contact = arrival
         elif kind == "ACTUATOR_OUTPUT_STATUS":
-            self.last_telemetry = arrival
             self.actuators = np.array(m.actuator[:4])
 
     def _pose_from_parts(self, peer_time: float, arrival: float) -> None:
@@ -624,8 +621,10 @@ class PeerLink:
         """Raise ``LinkLost`` when telemetry or the heartbeat has stopped."""
         o = self.options
         if self.last_telemetry is not None and now - self.last_telemetry > o.telemetry_timeout:
-            raise LinkLost(f"telemetry lost: nothing from {self.name} for "
-                           f"{now - self.last_telemetry:.2f} s")
+            dropped = (f" ({self.stats.nonfinite} non-finite messages dropped)"
+                       if self.stats.nonfinite else "")
+            raise LinkLost(f"telemetry lost: no finite IMU or pose from {self.name} for "
+                           f"{now - self.last_telemetry:.2f} s{dropped}")
         if self.last_heartbeat is not None:
             interval = (float(np.median(self._heartbeat_intervals))
                         if self._heartbeat_intervals else 1.0)

@@ -429,10 +429,10 @@ class World:
         return out
 
     def render(self) -> bytes:
-        """A 640x360 JPEG: blank, or the course from the drone's camera (``icarus.render``:
+        """A 640x360 JPEG: blank, or the course from the drone's camera (``icarus.camera.render``:
         MuJoCo offscreen, the gates' orange frames on a dark ground)."""
         from ..camera import CameraConfig
-        from ..render import CourseRenderer, encode_jpeg
+        from ..camera.render import CourseRenderer, encode_jpeg
 
         cam = CameraConfig()
         if self.cfg.camera == "render":
