@@ -205,17 +205,33 @@ def drones_show(
 def pilots(
     as_json: AsJson = False,
 ) -> None:
-    """List the shipped pilots: what each was trained on and where it is meant to fly."""
-    from ..policies.loader import shipped_pilots
+    """List the shipped pilots: what each was trained on, where it is meant to fly, its
+    episode time and its recorded success on its own course."""
+    from ..policies.pilots import PILOT_RECORDS, pilot_catalog
 
-    entries = shipped_pilots()
+    entries = pilot_catalog()
     if as_json:
         typer.echo(json.dumps(entries, indent=2))
         return
-    table = Table("pilot", "drone", "track", "trained on", "observation", "intended for")
+    table = Table("pilot", "drone", "track", "trained on", "observation", "intended for",
+                  "episode", "recorded success")
     for e in entries:
+        r = e["record"]
+        if r is None:
+            success = "not recorded"
+        else:
+            success = f"{r['success_rate_pct']:.0f} % of {r['episodes']}"
+            if not e["finishes_a_lap"]:
+                success += f" (does not finish a lap; {r['gates_completed_pct']:.0f} % of gates)"
         table.add_row(e["name"], str(e["drone"]), str(e["track"]), str(e["backend"]),
-                      e["observation"], ", ".join(map(str, e["intended_for"])))
+                      e["observation"], ", ".join(map(str, e["intended_for"])),
+                      f"{e['episode_time_s']:g} s" + ("" if e["episode_time_from"] == "pilot file"
+                                                      else " (default)"), success)
     console.print(table)
-    console.print("Fly one with `icarus eval --policy NAME`.")
+    recorded = next((e["record"] for e in entries if e["record"]), None)
+    code = "" if recorded is None else f", commit {recorded['commit']}" + (
+        "" if recorded["clean"] else " with uncommitted changes")
+    console.print(f"Recorded success: each pilot on its own course from the start "
+                  f"({PILOT_RECORDS.name}{code}; benchmarks/pilot_records.py). Fly one with "
+                  "`icarus eval --policy NAME`.")
 
