@@ -107,7 +107,8 @@ def tracks_generate(
         int | None, typer.Option(min=0, help="Difficulty level (of [tracks] levels).")
     ] = None,
     out: Annotated[
-        Path | None, typer.Option(help="Write each track here as gen-seedS.toml.")
+        Path | None, typer.Option(help="Write each track here as NAME.toml (gen-seedS; "
+                                  "gen-DIGEST-seedS for a non-default generator).")
     ] = None,
     as_json: AsJson = False,
 ) -> None:
