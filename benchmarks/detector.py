@@ -8,8 +8,8 @@ gen-seed2 and grandprix-17 (MuJoCo, the racer drone, 50 Hz control). From each f
 at random times; each stretch gets a random attitude offset (roll, pitch, yaw, standard
 deviation ``--offset-deg``) and every frame a jitter on top (``--jitter-deg``), so gates are
 seen off-centre, cut by the image border and out of view as well as straight ahead. Each
-frame is rendered (``icarus.render``), JPEG-compressed at ``--quality`` and decoded, and the
-detector's features of gate0 and gate1 (``icarus.detector``) are compared with
+frame is rendered (``icarus.camera.render``), JPEG-compressed at ``--quality`` and decoded, and the
+detector's features of gate0 and gate1 (``icarus.camera.detector``) are compared with
 ``icarus.camera.corner_features`` of the true pose (no noise, no dropout), corner by corner:
 
 - **detected**: the ground truth sees the corner and the detector reports it within
@@ -140,8 +140,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from icarus.camera import CameraConfig
-    from icarus.detector import GateDetector, GateTracker, select_gates
-    from icarus.render import CourseRenderer, decode_jpeg, encode_jpeg
+    from icarus.camera.detector import GateDetector, GateTracker, select_gates
+    from icarus.camera.render import CourseRenderer, decode_jpeg, encode_jpeg
     from icarus.state import euler_to_quat
 
     camera = CameraConfig()

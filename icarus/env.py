@@ -246,7 +246,7 @@ class DroneRacingEnv(VectorEnv):
         self._track_replay = np.zeros(n, dtype=bool)
         self.set_track(track)
         if self.config.observation == "deployable" and self.config.camera.source == "frames":
-            from .vision import RenderedCorners  # corners from rendered frames
+            from .camera.frames import RenderedCorners  # corners from rendered frames
 
             first = next((t for t in self.env_tracks if t is not None), None)
             self._frame_source = RenderedCorners(self.config.camera, n,

@@ -9,10 +9,16 @@ import pytest
 import icarus
 from icarus.bridge.server import ServerConfig, World
 from icarus.camera import CameraConfig, corner_features, project
-from icarus.detector import DetectorConfig, GateDetector, GateTracker, find_gates, select_gates
+from icarus.camera.detector import (
+    DetectorConfig,
+    GateDetector,
+    GateTracker,
+    find_gates,
+    select_gates,
+)
+from icarus.camera.render import CourseRenderer, _gl_context, decode_jpeg, encode_jpeg
 from icarus.errors import IcarusUserError
 from icarus.observation import DEPLOYABLE_LAYOUT
-from icarus.render import CourseRenderer, _gl_context, decode_jpeg, encode_jpeg
 from icarus.state import euler_to_quat, quat_to_rotmat
 from icarus.tracks import Gate, get_track
 

@@ -9,7 +9,7 @@
 3. **corners**: a 4-gon fitted to the hole's convex hull, then each side refitted as a
    line through the hole's boundary points along it (least squares) and the corners taken
    as the intersections of adjacent sides (sub-pixel; half a pixel added for OpenCV's
-   pixel-centre indexing), ordered as ``icarus.camera`` orders a gate seen from the front:
+   pixel-centre indexing), ordered as ``icarus.camera.model`` orders a gate seen from the front:
    top-left, top-right, bottom-right, bottom-left of the image, i.e. clockwise on screen
    from the corner nearest the upper-left diagonal;
 4. **rejection**: a hole too small (``min_area``), not filling its 4-gon (``min_fill``: a
@@ -23,7 +23,7 @@
 
 ``select_gates(gates, camera, prior)`` turns the openings into the deployable observation's
 ``gate0_corners`` and ``gate1_corners`` (``(2, 4, 3)``: ``(u_n, v_n, visible)``, the
-convention of ``icarus.camera.corner_features``). The target is chosen:
+convention of ``icarus.camera.model.corner_features``). The target is chosen:
 
 - **with a prior** (the same ``(2, 4, 3)`` features predicted for this frame: the last
   frame's output, shifted when the active gate index advances, or the projection of an
@@ -48,8 +48,8 @@ from itertools import product
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from .camera import CameraConfig
-from .errors import IcarusUserError
+from ..errors import IcarusUserError
+from .model import CameraConfig
 from .render import check_image
 
 GATES_SHOWN = 2  # the deployable observation's gate0 and gate1

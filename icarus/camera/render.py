@@ -5,10 +5,10 @@ MuJoCo from a render-only model of the track: each gate's frame is the ring betw
 inner opening (``size``) and its outer edge (``size + 2 frame_width``), ``depth`` thick
 about the gate's plane, with the gate's full orientation (yaw, pitch, roll), in an
 emissive orange; the ground is a dark grey plane, the sky black. The camera is the
-deployable observation's (``icarus.camera.CameraConfig``): at the drone's centre, looking
+deployable observation's (``icarus.camera.model.CameraConfig``): at the drone's centre, looking
 along body +x tilted up by ``tilt_deg`` about body y, its vertical field of view
 ``2 atan(cy / fy)`` (MuJoCo's ``fovy``) and the aspect of ``width / height``, so a world
-point lands on the pixel ``icarus.camera.project`` gives it (to a fraction of a pixel:
+point lands on the pixel ``icarus.camera.model.project`` gives it (to a fraction of a pixel:
 tested). MuJoCo's pinhole is centred and square, so the renderer takes cameras with
 ``fx = fy`` and the principal point at the image centre.
 
@@ -25,10 +25,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .camera import CameraConfig, body_to_optical
-from .errors import IcarusUserError
-from .state import quat_to_rotmat
-from .tracks.model import Gate, Track
+from ..errors import IcarusUserError
+from ..state import quat_to_rotmat
+from ..tracks.model import Gate, Track
+from .model import CameraConfig, body_to_optical
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco picks its OpenGL platform
 

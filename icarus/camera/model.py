@@ -40,7 +40,7 @@ class CameraConfig(BaseModel):
     dropout: float = Field(0.0, ge=0, le=1, description="Chance a corner is not detected.")
     source: Literal["model", "frames"] = Field(
         "model", description="'model': the true corners projected (with pixel_noise and "
-        "dropout); 'frames': rendered JPEG frames through the gate detector (icarus.vision: "
+        "dropout); 'frames': rendered JPEG frames through the gate detector (icarus.camera.frames: "
         "about 40 ms a frame, for evaluation).")
     frame_depth: float = Field(0.05, gt=0, le=2, description="source = 'frames': the gate "
                                "frames' thickness, m (the competition's: 0.26).")

@@ -1,13 +1,13 @@
 """The deployable observation's gate corners from pixels: ``[env.camera] source = "frames"``.
 
 With the camera model (``source = "model"``, the default) the env projects the true gate
-corners (``icarus.camera.corner_features``). With ``source = "frames"`` each camera frame
+corners (``icarus.camera.model.corner_features``). With ``source = "frames"`` each camera frame
 is what a competition pilot gets: for every env that captures a frame this control step,
 
-1. ``icarus.render.CourseRenderer`` renders the env's track from the drone's pose with the
+1. ``icarus.camera.render.CourseRenderer`` renders the env's track from the drone's pose with the
    camera model (``frame_depth`` thick frames: the competition's are 0.26 m);
 2. the frame is JPEG-encoded and decoded at ``jpeg_quality`` (the stream's compression);
-3. ``icarus.detector`` finds the openings and fills ``gate0_corners`` / ``gate1_corners``:
+3. ``icarus.camera.detector`` finds the openings and fills ``gate0_corners`` / ``gate1_corners``:
    the target is the largest gate in view (``target = "size"``, the default, measured the
    better) or is tracked from the env's last frame with the active gate index, the race
    status (``target = "tracker"``, ``GateTracker``).
@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from .camera import CameraConfig
-from .tracks.model import Gate, Track
+from ..tracks.model import Gate, Track
+from .model import CameraConfig
 
 
 class RenderedCorners:
