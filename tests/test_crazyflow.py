@@ -7,8 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ci import require_module  # noqa: E402
 
-icarus_crazyflow = pytest.importorskip("icarus_crazyflow")
+# skipped where the plugin is not installed, a failure under CI (.ci/run sets ICARUS_CI=1)
+icarus_crazyflow = require_module("icarus_crazyflow", "the crazyflow plugin is not installed")
 
 from passmark import pass_mark  # noqa: E402
 

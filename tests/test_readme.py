@@ -1,6 +1,5 @@
 """The README's commands work: the two Quickstart targets exist, the examples run."""
 
-import os
 import re
 import shlex
 import subprocess
@@ -21,17 +20,30 @@ def test_quickstart_is_exactly_make_demo_and_make_test():
     assert commands(BLOCKS[0]) == ["make demo", "make test"]
 
 
-def test_ci_runs_the_readme_test_command(tmp_path):
-    """Run .ci/run with a stand-in `make` that records what it is asked to build."""
-    stub = tmp_path / "make"
-    record = tmp_path / "called"
-    stub.write_text(f'#!/bin/sh\necho "$PWD $*" >> {record}\n')
-    stub.chmod(0o755)
-    env = {**os.environ, "PATH": f"{tmp_path}:{os.environ['PATH']}"}
-    proc = subprocess.run(["bash", str(ROOT / ".ci" / "run")], env=env, capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    assert record.read_text().split() == [str(ROOT), *commands(BLOCKS[0])[1].split()[1:]]
+def test_ci_runs_the_readme_test_command():
+    """.ci/run (read, not run: it may install PostgreSQL) ends with the README's test
+    command, sets ICARUS_CI=1 before it, and stops on a failed install instead of hiding it."""
+    text = (ROOT / ".ci" / "run").read_text()
+    lines = [line.split("#")[0].strip() for line in text.splitlines()]
+    lines = [line for line in lines if line]
+    assert lines[0].startswith("set -e")
+    assert lines[-1] == commands(BLOCKS[0])[1]  # make test
+    assert lines.index("export ICARUS_CI=1") < len(lines) - 1
+    install = next(i for i, line in enumerate(lines) if "apt-get install" in line)
+    assert "|| echo" not in text and "|| true" not in text  # no failure swallowed
+    assert "exit 1" in lines[install:install + 4]  # a failed install stops the run
+
+
+def test_ci_makes_a_hidden_skip_fail(monkeypatch):
+    import pytest
+    from ci import missing
+
+    monkeypatch.setenv("ICARUS_CI", "1")
+    with pytest.raises(pytest.fail.Exception, match="no server"):
+        missing("no server")
+    monkeypatch.delenv("ICARUS_CI")
+    with pytest.raises(pytest.skip.Exception):
+        missing("no server")
 
 
 def test_make_targets_exist():

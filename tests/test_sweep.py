@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from ci import missing, require_module
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "configs" / "sweep-smoke.toml"
@@ -98,10 +99,10 @@ def _postgres_binaries() -> Path | None:
 @pytest.fixture()
 def postgres():
     """A PostgreSQL server on 127.0.0.1 in a temporary directory; its URL."""
-    pytest.importorskip("psycopg2", reason="psycopg2 (the PostgreSQL driver) is not installed")
+    require_module("psycopg2", "psycopg2 (the PostgreSQL driver) is not installed")
     bin_dir = _postgres_binaries()
     if bin_dir is None:
-        pytest.skip("no PostgreSQL server binaries (Debian package postgresql); .ci/run "
+        missing("no PostgreSQL server binaries (Debian package postgresql); .ci/run "
                     "installs it")
     import tempfile
 
@@ -111,7 +112,7 @@ def postgres():
     as_user: list[str] = []
     if os.geteuid() == 0:  # the server refuses to run as root: run it as postgres
         if shutil.which("runuser") is None:
-            pytest.skip("running as root without runuser: cannot start PostgreSQL")
+            missing("running as root without runuser: cannot start PostgreSQL")
         shutil.chown(data, "postgres")
         as_user = ["runuser", "-u", "postgres", "--"]
     with socket.socket() as s:
@@ -120,13 +121,13 @@ def postgres():
     init = subprocess.run([*as_user, str(bin_dir / "initdb"), "-D", str(data / "db"), "-U",
                            "icarus", "--auth=trust"], capture_output=True, text=True)
     if init.returncode:
-        pytest.skip(f"initdb failed: {init.stderr.strip().splitlines()[-1:]}")
+        missing(f"initdb failed: {init.stderr.strip().splitlines()[-1:]}")
     start = subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data / "db"), "-w",
                             "-l", str(data / "log"), "-o",
                             f"-p {port} -k {data} -c listen_addresses=127.0.0.1", "start"],
                            capture_output=True, text=True)
     if start.returncode:
-        pytest.skip(f"PostgreSQL did not start: {start.stderr.strip()[-200:]}")
+        missing(f"PostgreSQL did not start: {start.stderr.strip()[-200:]}")
     try:
         import psycopg2
 
