@@ -1,5 +1,5 @@
 """Fly every shipped pilot on its own course and record what it does: the file behind the
-success and episode time `icarus pilots` shows (``policies.pilots.pilot_catalog``).
+success and episode time `icarus pilots` shows (``policies.catalog.pilot_catalog``).
 
     python benchmarks/pilot_records.py --episodes 100 --out benchmarks/results/pilots.json
 

@@ -34,7 +34,7 @@ def main() -> None:
     from icarus.config import TrainConfig, load_run_config
     from icarus.evaluation import evaluate, summarize
     from icarus.policies.pilots import NumpyPilot
-    from icarus.policies.ppo import resolve_precision
+    from icarus.policies.sb3.ppo import resolve_precision
     from icarus.training import train
 
     origin = provenance("python benchmarks/throughput.py " + " ".join(sys.argv[1:]))

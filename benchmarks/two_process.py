@@ -245,8 +245,8 @@ def ppo(make, repeats: int) -> float:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from icarus.config import TrainConfig
-    from icarus.policies.ppo import build_ppo
-    from icarus.policies.vecenv import RaceVecEnv
+    from icarus.policies.sb3.ppo import build_ppo
+    from icarus.policies.sb3.vecenv import RaceVecEnv
 
     train = TrainConfig()
     torch.set_num_threads(train.torch_threads or torch.get_num_threads())

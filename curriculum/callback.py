@@ -39,7 +39,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from icarus.errors import IcarusUserError
-from icarus.policies.ppo import ScaledSchedule
+from icarus.policies.sb3.ppo import ScaledSchedule
 
 
 class CurriculumCallback(BaseCallback):

@@ -239,8 +239,8 @@ def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> d
 
     from . import make_env
     from .config import TrainConfig
-    from .policies.ppo import build_ppo, resolve_precision
-    from .policies.vecenv import RaceVecEnv
+    from .policies.sb3.ppo import build_ppo, resolve_precision
+    from .policies.sb3.vecenv import RaceVecEnv
 
     today = TrainConfig()
     baseline = TrainConfig(torch_threads=1, precision="float32")

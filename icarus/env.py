@@ -19,7 +19,7 @@ terminates or truncates, ``step`` returns the first observation of its next
 episode, the last observation of the finished one in ``info["final_obs"]``
 (masked by ``info["_final_obs"]``), and the finished episode's statistics in
 the other ``info`` arrays. This matches stable-baselines3's ``VecEnv``
-contract, which the adapter in ``icarus.policies.vecenv`` relies on.
+contract, which the adapter in ``icarus.policies.sb3.vecenv`` relies on.
 """
 
 from __future__ import annotations

@@ -214,7 +214,7 @@ def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
     ) else "relu"
     arrays = linear_arrays(linears)
     norm = ObsNormalizer.from_file(vecnormalize_path)
-    from .ppo import TanhMeanMixin
+    from .sb3.ppo import TanhMeanMixin
 
     info = {"layers": len(linears), "activation": activation, **(meta or {})}
     if isinstance(policy, TanhMeanMixin):

@@ -129,7 +129,7 @@ def load_policy(spec: str, env: DroneRacingEnv, allow_pickle: bool = False,
     else:
         if not allow_pickle:
             _refuse_pickle(path)
-        from .pilots import SB3Pilot
+        from .sb3.pilot import SB3Pilot
 
         vecnormalize = path.parent / "vecnormalize.pkl"
         run_config = _run_config_of(path)

@@ -77,32 +77,6 @@ class ObservationHistory:
         return self.buffer[:, self._picked].reshape(obs.shape[0], -1)
 
 
-class SB3Pilot:
-    """A saved PPO model (``.zip``) and its observation statistics, deterministic."""
-
-    def __init__(self, model_path: Path, vecnormalize_path: Path | None):
-        from stable_baselines3 import PPO
-
-        self.model = PPO.load(str(model_path), device="cpu")
-        self.normalize = ObsNormalizer.from_file(vecnormalize_path)
-        self.name = str(model_path)
-
-    def reset(self, env_ids: np.ndarray | None = None) -> None:
-        """Stateless (an MLP)."""
-
-    def sizes(self) -> tuple[int, int]:
-        """(observation size, action size) of the model's spaces."""
-        return (int(np.prod(self.model.observation_space.shape)),
-                int(np.prod(self.model.action_space.shape)))
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        actions, _ = self.model.predict(self.normalize(obs), deterministic=True)
-        # a run with an action-bound cost acts in a wider box; the env's actions are [-1, 1]
-        return np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
-
-
-# The pilot file format: 1 is the first; 2 adds the ``output`` key (a tanh-mean policy's
-# last layer feeds tanh). A reader refuses a newer version rather than guess what it means.
 FORMAT_VERSION = 2
 
 
@@ -252,44 +226,3 @@ class NumpyPilot:
 # --- the catalog of shipped pilots -------------------------------------------------------
 
 #: The measured flights behind the catalog: ``benchmarks/pilot_records.py`` writes it.
-PILOT_RECORDS = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "pilots.json"
-
-
-def pilot_catalog(records: Path = PILOT_RECORDS) -> list[dict]:
-    """Each shipped pilot (``loader.shipped_pilots``) with what its flights depend on and
-    what it did on its own course: ``episode_time_s`` (its file's episode time, else the
-    env's default, ``episode_time_from`` says which), ``record`` (the recorded flight of
-    ``records``: success, gates, lap time, episodes, backend, the commit it ran on; None
-    where the pilot has no record) and ``finishes_a_lap`` (whether any recorded episode
-    finished; None without a record)."""
-    from icarus.env import EnvConfig
-
-    from .loader import shipped_pilots
-
-    measured: dict = {}
-    provenance: dict = {}
-    if records.is_file():
-        try:
-            data = json.loads(records.read_text())
-            measured = data.get("pilots", {})
-            provenance = {k: data.get(k) for k in ("commit", "clean")}
-        except (OSError, ValueError, AttributeError):
-            measured = {}
-    out = []
-    for entry in shipped_pilots():
-        own = entry.get("episode_time")
-        row = measured.get(entry["name"])
-        record = None
-        if isinstance(row, dict) and "success_rate_pct" in row:
-            record = {key: row.get(key) for key in (
-                "success_rate_pct", "gates_completed_pct", "crash_rate_pct", "avg_lap_time",
-                "episodes", "course", "backend", "start", "episode_time_s", "command")}
-            record |= provenance | {"file": str(records)}
-        out.append({
-            **entry,
-            "episode_time_s": float(own) if own is not None else EnvConfig().episode_time,
-            "episode_time_from": "pilot file" if own is not None else "env default",
-            "record": record,
-            "finishes_a_lap": None if record is None else record["success_rate_pct"] > 0,
-        })
-    return out

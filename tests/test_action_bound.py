@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from icarus import make_env
 from icarus.cli import app
-from icarus.policies.vecenv import ACTION_BOUND, RAW_ACTION_BOUND, RaceVecEnv, bound_actions
+from icarus.policies.sb3.vecenv import ACTION_BOUND, RAW_ACTION_BOUND, RaceVecEnv, bound_actions
 
 
 def test_bound_actions_clips_and_charges_the_excess_squared():

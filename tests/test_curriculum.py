@@ -11,8 +11,8 @@ from icarus import make_env
 from icarus.config import CurriculumConfig, TrainConfig, load_run_config
 from icarus.curriculum.callback import CurriculumCallback
 from icarus.errors import IcarusUserError
-from icarus.policies.ppo import build_ppo
-from icarus.policies.vecenv import RaceVecEnv
+from icarus.policies.sb3.ppo import build_ppo
+from icarus.policies.sb3.vecenv import RaceVecEnv
 
 STAGES = ["straight-3", "straight-5", "straight-10"]
 

@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 
 from icarus.cli import app
 from icarus.env import EnvConfig
+from icarus.policies.catalog import PILOT_RECORDS, pilot_catalog
 from icarus.policies.loader import SHIPPED_PILOTS, pilot_file_meta
-from icarus.policies.pilots import PILOT_RECORDS, pilot_catalog
 
 
 def _record(success: float, gates: float = 50.0) -> dict:

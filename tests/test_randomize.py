@@ -150,7 +150,7 @@ def test_tensorboard_gets_the_draws_of_the_rollout():
     logs randomize/<field>/{mean,min,max}."""
     from stable_baselines3.common.logger import Logger
 
-    from icarus.policies.vecenv import RaceVecEnv
+    from icarus.policies.sb3.vecenv import RaceVecEnv
     from icarus.training.callbacks import RaceMetricsCallback
 
     venv = RaceVecEnv(_env(randomize={"mass": 0.2}, num_envs=8, episode_time=0.1))

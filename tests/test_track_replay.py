@@ -94,7 +94,7 @@ def test_learning_progress_leaves_replayed_episodes_out():
 
 
 def test_the_buffer_survives_a_checkpoint_round_trip():
-    from icarus.policies.vecenv import RaceVecEnv
+    from icarus.policies.sb3.vecenv import RaceVecEnv
 
     source = _source(size=4)
     _finish(source, (0, 1, False), (1, 2, False), (1, 3, False))

@@ -156,7 +156,7 @@ def test_pretrained_pilot_flies_straight_3() -> None:
 
 def test_vec_env_adapter_infos() -> None:
     from icarus import make_env
-    from icarus.policies.vecenv import RaceVecEnv
+    from icarus.policies.sb3.vecenv import RaceVecEnv
 
     venv = RaceVecEnv(make_env("mujoco", "straight-3", num_envs=8, seed=0, episode_time=0.2))
     obs = venv.reset()

@@ -208,7 +208,7 @@ def pilots(
 ) -> None:
     """List the shipped pilots: what each was trained on, where it is meant to fly, its
     episode time and its recorded success on its own course."""
-    from ..policies.pilots import PILOT_RECORDS, pilot_catalog
+    from ..policies.catalog import PILOT_RECORDS, pilot_catalog
 
     entries = pilot_catalog()
     if as_json:

@@ -27,7 +27,7 @@ from .stages import record_stage
 
 def _make_venv(config: RunConfig, track: str):
     from .. import make_env
-    from ..policies.vecenv import RaceVecEnv
+    from ..policies.sb3.vecenv import RaceVecEnv
 
     t = config.train
     env = make_env(t.backend, config.track_source(track), num_envs=t.num_envs, seed=t.seed,
@@ -58,7 +58,7 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
     from stable_baselines3.common.vec_env import VecNormalize
 
     from ..curriculum.callback import CurriculumCallback
-    from ..policies.ppo import build_ppo, install_schedule, resume_overrides
+    from ..policies.sb3.ppo import build_ppo, install_schedule, resume_overrides
 
     t, cur = config.train, config.curriculum
     if t.torch_threads:
