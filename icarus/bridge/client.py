@@ -593,14 +593,17 @@ class PeerLink:
         self.send(attitude_target(sequence, thrust, rates, self.options.rate_flag,
                                   (self.options.system, self.options.component)))
 
-    def step(self, command: np.ndarray) -> None:
-        """One control period under ``command``: lockstep (the answer marks its end) or
-        the wall clock (paced by the peer's timestamps, misses counted)."""
+    def _need_pose(self) -> None:
         if self.pose is None:
             raise IcarusUserError(
                 f"the simulator at {self.name} streams no pose (ODOMETRY, or "
                 "LOCAL_POSITION_NED and ATTITUDE); the mavlink backend needs it (round-1 "
                 "builds, `icarus sim-server` without --no-pose); docs/competition.md")
+
+    def step(self, command: np.ndarray) -> None:
+        """One control period under ``command``: lockstep (the answer marks its end) or
+        the wall clock (paced by the peer's timestamps, misses counted)."""
+        self._need_pose()
         self.stats.steps += 1
         self.advance(command)
         self._period_force = self._take_imu()
@@ -683,6 +686,7 @@ class PeerLink:
 
     def state(self) -> DroneState:
         """The newest pose as a one-drone ``DroneState`` (fresh arrays)."""
+        self._need_pose()
         p = self.pose
         force = self._period_force
         if force is None:  # before any IMU sample: as if held still

@@ -165,6 +165,9 @@ def fly(
     ] = None,
     allow_pickle: Annotated[bool, typer.Option(
         "--allow-pickle", help="Load a stable-baselines3 .zip model (a pickle).")] = False,
+    config: Annotated[Path | None, typer.Option(
+        help="A config TOML whose [env] drone and backend_options describe the simulator "
+             "(what `icarus probe --out` writes); flags given here win.")] = None,
 ) -> None:
     """Fly a pilot on a MAVLink simulator in real time; print the latency table."""
     from ..bridge.link import parse_address
@@ -180,13 +183,59 @@ def fly(
     def say(line: str) -> None:
         err_console.print(line, highlight=False, markup=False, soft_wrap=True)
 
+    options = parse_backend_options(backend_option)
+    if config is not None:
+        from ..config import read_config_tables
+
+        env = read_config_tables(config).get("env", {})
+        options = {**env.get("backend_options", {}), **options}
+        if drone is None and "drone" in env:
+            drone = str((config.parent / env["drone"]) if isinstance(env["drone"], str)
+                        and env["drone"].endswith(".toml") else env["drone"])
     report = run_fly(connect, policy, track, drone, log, seed, episode_time,
-                     parse_backend_options(backend_option), descent_rate, failsafe_time,
+                     options, descent_rate, failsafe_time,
                      allow_pickle, warn=lambda m: say(f"warning: {m}"), say=say)
     print_fly_report(report)
     if json_out is not None:
         write_report(report, json_out)
         console.print(f"report written to {json_out}")
+
+
+@app.command()
+def probe(
+    connect: Annotated[str, typer.Option(help="The simulator, udp:HOST:PORT.")],
+    out: Annotated[Path | None, typer.Option(
+        help="Write the measured backend options here (a config TOML with [env]) and the "
+             "drone file beside it (NAME-drone.toml).")] = None,
+    drone: Annotated[str, typer.Option(
+        help=DRONE_HELP + " The drone the drone file starts from.")] = "racer",
+    backend_option: Annotated[
+        list[str] | None, typer.Option("--backend-option", help=BACKEND_OPTION_HELP)
+    ] = None,
+    json_out: JsonReport = None,
+) -> None:
+    """Race day's first minute: hover and small rate steps on the live simulator; prints
+    the axis signs, rate gains and hover throttle it measured (docs/competition.md)."""
+    from ..bridge.link import parse_address
+    from ..bridge.probe import run_probe
+    from ..evaluation import write_report
+
+    parse_address(connect, "--connect")
+    if out is not None and out.suffix != ".toml":
+        raise IcarusUserError(f"--out {out}: the probe writes a .toml config")
+    report = run_probe(connect, drone, parse_backend_options(backend_option), out,
+                       say=lambda line: err_console.print(line, highlight=False))
+    table = Table("", f"probe of {connect}")
+    for name, value in report["table"]:
+        table.add_row(name, value)
+    console.print(table)
+    console.print("backend options: " + ", ".join(
+        f"{k}={v}" for k, v in report["backend_options"].items()), highlight=False)
+    if out is not None:
+        console.print(f"written: {report['config']} and {report['drone_file']} "
+                      f"(icarus fly --config {report['config']})", highlight=False)
+    if json_out is not None:
+        write_report(report, json_out)
 
 
 def print_fly_report(report: dict[str, Any]) -> None:
