@@ -265,8 +265,8 @@ class SimServer:
     def _command(self, message, sender, world: World | None) -> None:
         ack = mavlink.MAVLink_command_ack_message
         to = self._reply_to(sender)
-        if message.command == SESSION_COMMAND:
-            self._session(message, sender, to)
+        if message.command == SESSION_COMMAND and (self.cfg.lockstep or not self.cfg.strict):
+            self._session(message, sender, to)  # strict real time: unknown, as the real one
         elif message.command == self.cfg.sim_reset_command and world is not None:
             if self.cfg.reset_delay > 0 and not self.cfg.lockstep and not self.cfg.strict:
                 time.sleep(self.cfg.reset_delay)  # the simulator is busy resetting
