@@ -1,11 +1,15 @@
 """MAVLink backend: the simulator is a MAVLink v2 peer at a UDP address (the competition
 simulator, or ``icarus sim-server`` on loopback).
 
-A CTBR-in simulator: the command passes through as SET_ATTITUDE_TARGET (normalized thrust,
-body rates FRD with the teams' rad/s flag and roll-sign quirk, both options), and the state
-comes back from the peer's pose messages (ODOMETRY, or LOCAL_POSITION_NED + ATTITUDE) and
-its IMU (HIGHRES_IMU, weighted by ``time_usec``). NED/FRD is converted at the boundary
-(``icarus.bridge.link``). It flies the simulator's one drone: ``num_envs`` must be 1.
+A CTBR-in simulator: the command passes through as SET_ATTITUDE_TARGET (normalized thrust
+through the simulator's throttle curve, body rates FRD with the teams' rad/s flag and the
+per-axis signs and scales ``icarus probe`` measures, all options), and the state comes back
+from the peer's pose messages (ODOMETRY, or LOCAL_POSITION_NED + ATTITUDE) and its IMU
+(HIGHRES_IMU, weighted by ``time_usec``; non-finite samples dropped). NED/FRD is converted
+at the boundary (``icarus.bridge.link``). It flies the simulator's one drone: ``num_envs``
+must be 1. The defaults follow the competition's example client (docs/competition.md):
+listen on 14550 for the simulator's HEARTBEAT, arm, SIM_RESET 31000 and wait for the new
+race's GO; ``race_once`` (``icarus fly``) makes every reset after the first a no-op.
 
 Timing (docs/backends.md, section 6): **lockstep** when the peer accepts ICARUS's handshake
 (``icarus sim-server --lockstep``: each step is answered by exactly one control period and
