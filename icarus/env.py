@@ -26,33 +26,27 @@ from __future__ import annotations
 
 import math
 from abc import abstractmethod
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ValidationError
 
-from .camera import CameraConfig, corner_features
 from .control import action_to_command, check_actions_finite
-from .drone import PRESETS, DroneParams, resolve_drone
+from .drone import DroneParams, resolve_drone
 from .dynamics import DroneBatch, DroneDynamics
-from .dynamics.randomize import RandomizeConfig, draw
+from .dynamics.randomize import draw
+from .env_config import EnvConfig
 from .errors import IcarusUserError, format_validation_error
 from .observation import (
-    DEPLOYABLE_GATES,
-    DEPLOYABLE_LAYOUT,
-    LOOKAHEAD_GATES,
-    POSITION_FREE,
     STATE_OBSERVATIONS,
-    build_observation,
-    fill_gate_pose,
-    gate_frame_view,
     layout_of,
 )
-from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events, lookahead_gates
-from .reward import RewardConfig, RewardShaper, progress_potential
+from .observers import Readings, StateObserver, make_observer
+from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events
+from .reward import RewardShaper, progress_potential
 from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
 from .tracks import Track, TrackBatch
 from .tracks.source import FixedTrack, TrackSource, as_track_source
@@ -60,114 +54,8 @@ from .tracks.source import FixedTrack, TrackSource, as_track_source
 _CRASH_CAUSE_NAMES = np.array(CRASH_CAUSES, dtype=object)
 
 
-class EnvConfig(BaseModel):
-    """Everything about an env that is not the track or the backend."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    drone: str | DroneParams = Field(
-        "racer",
-        description="Drone: a preset name (`icarus drones`), a drone TOML file (read when the "
-        "config is built, so a saved config carries the drone itself) or its fields as a table.",
-    )
-    physics_hz: int = Field(500, ge=50, le=20_000, description="Physics rate, Hz.")
-    control_hz: int = Field(50, ge=1, le=1000, description="Policy rate, Hz.")
-    episode_time: float = Field(
-        20.0, gt=0, le=3600, allow_inf_nan=False, description="Time limit (truncation), s."
-    )
-    random_start_gate: bool = Field(
-        False,
-        description="Start each episode just past a random gate k, targeting gate k+1 "
-        "(or at the track's start pose, drawn like one more gate).",
-    )
-    start_trajectory: str | None = Field(
-        None,
-        description="A lap of this track to start on (`icarus optimal --track T --drone D "
-        "--out FILE.npz`): a share of episodes (start_trajectory_share) starts at a random "
-        "time along it, with its position, velocity, attitude and body rates and the gates it "
-        "has passed by then. A training aid: the pilot practises from the states of the fast "
-        "line, not only from rest. A fixed track only.",
-    )
-    start_trajectory_share: float = Field(
-        0.5, ge=0, le=1, allow_inf_nan=False,
-        description="Share of episodes that start on start_trajectory (the rest as usual).",
-    )
-    start_position_noise: float = Field(
-        0.1, ge=0, le=2, allow_inf_nan=False, description="Uniform +- noise on start x, y, z, m."
-    )
-    start_yaw_noise: float = Field(
-        0.1, ge=0, le=3.2, allow_inf_nan=False, description="Uniform +- noise on start yaw, rad."
-    )
-    imu_accel_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, m/s^2.")
-    imu_gyro_noise: float = Field(0.0, ge=0, allow_inf_nan=False, description="Std, rad/s.")
-    observation: Literal["race39", "gate_frame", "gate_pose", "deployable"] = Field(
-        "race39",
-        description="Observation layout: 'race39' (39-D) has world position, velocity and "
-        "yaw; 'gate_frame' the same slots in a frame on the last passed gate (or the start "
-        "pose): no absolute position or heading, altitude kept (the ground is an obstacle); "
-        "'gate_pose' the gate frame with the next two gates' passage directions scaled to "
-        "their openings in two slots that repeated the velocity; "
-        "'deployable' (62-D) what a pilot without pose gets: IMU, last action, race status "
-        "and the camera's gate corners ([env.camera]). See docs/observation.md.",
-    )
-    camera: CameraConfig = Field(
-        default_factory=CameraConfig,
-        description="The camera of the deployable observation (icarus.camera).",
-    )
-    hover_tolerance: float = Field(
-        0.3, gt=0, allow_inf_nan=False,
-        description="Hover task: success if within this distance of the target at the time limit.",
-    )
-    reward: RewardConfig = Field(default_factory=RewardConfig)
-    backend_options: dict[str, Any] = Field(
-        default_factory=dict,
-        description="Options for the backend (its own settings: a simulator's address, a "
-        "solver flag); validated by the backend's ``options_model``.",
-    )
-    randomize: RandomizeConfig = Field(
-        default_factory=RandomizeConfig,
-        description="Domain randomization: per-episode, per-drone draws (icarus.dynamics."
-        "randomize); empty: none.",
-    )
-
-    @field_validator("drone", mode="before")
-    @classmethod
-    def _drone(cls, value: Any) -> Any:
-        if isinstance(value, str) and value not in PRESETS:
-            return resolve_drone(value)  # a file: loaded now, errors name it
-        return value
-
-    @property
-    def drone_name(self) -> str:
-        return self.drone if isinstance(self.drone, str) else self.drone.name
-
-    @model_validator(mode="after")
-    def _rates(self) -> EnvConfig:
-        if self.episode_time * self.control_hz < 1:
-            raise ValueError(
-                f"episode_time ({self.episode_time} s) is shorter than one control period "
-                f"(1/{self.control_hz} s); use at least {1 / self.control_hz:g} s"
-            )
-        if self.physics_hz % self.control_hz:
-            raise ValueError(
-                f"physics_hz ({self.physics_hz}) must be a whole multiple of control_hz "
-                f"({self.control_hz}); for example {self.control_hz * 10}"
-            )
-        return self
-
-    @classmethod
-    def build(cls, config: EnvConfig | dict | None = None, **overrides: Any) -> EnvConfig:
-        """Defaults < ``config`` < ``overrides``, with user-facing errors."""
-        data = config.model_dump() if isinstance(config, EnvConfig) else dict(config or {})
-        data.update(overrides)
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise IcarusUserError(format_validation_error(exc, "env config")) from None
-
-
 class DroneRacingEnv(VectorEnv):
-    """Abstract batched racing env; subclasses implement the three physics hooks."""
+    """Abstract batched racing env; subclasses implement the four physics hooks."""
 
     metadata: ClassVar[dict[str, Any]] = {
         "autoreset_mode": AutoresetMode.SAME_STEP,
@@ -226,8 +114,7 @@ class DroneRacingEnv(VectorEnv):
         self._seed_streams(seed)
         self._obs = np.zeros((n, self.obs_dim), dtype=np.float32)
         self._last_action = np.zeros((n, 4))
-        if self.config.observation == "deployable":
-            self._init_camera()
+        self.observer = make_observer(self.config, n, self.max_steps)
         self._state = DroneState.zeros(n)
         self._specific_force = np.zeros((n, 3))  # body frame, the IMU's accelerometer
         self._steps = np.zeros(n, dtype=np.int64)
@@ -249,8 +136,8 @@ class DroneRacingEnv(VectorEnv):
             from .camera.frames import RenderedCorners  # corners from rendered frames
 
             first = next((t for t in self.env_tracks if t is not None), None)
-            self._frame_source = RenderedCorners(self.config.camera, n,
-                                                 first.gates[0] if first else None)
+            self.observer.frame_source = RenderedCorners(self.config.camera, n,
+                                                         first.gates[0] if first else None)
         self.physics_init()
 
     # --- the backend contract ---------------------------------------------------------
@@ -462,8 +349,8 @@ class DroneRacingEnv(VectorEnv):
         return obs.copy(), reward.astype(np.float32), terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
-        if getattr(self, "_frame_source", None) is not None:
-            self._frame_source.close()
+        if getattr(self, "observer", None) is not None and hasattr(self.observer, "close"):
+            self.observer.close()
         self.physics_close()
         super().close(**kwargs)
 
@@ -687,11 +574,7 @@ class DroneRacingEnv(VectorEnv):
         self._gate_speed_sum[ids] = 0.0
         self.shaper.reset(ids)
         self._last_action[ids] = 0.0
-        if self.config.observation == "deployable":
-            self._shown[ids] = 0.0
-            self._shown_age[ids] = 0.0
-            if self._frame_source is not None:
-                self._frame_source.reset(ids)
+        self.observer.reset(ids)
         self._potential[ids] = progress_potential(
             start.position, ta.centers[ids, target], ta.normals[ids, target],
             self.config.reward.progress_mode,
@@ -716,14 +599,13 @@ class DroneRacingEnv(VectorEnv):
         if "imu_accel_bias" in self._draws or "imu_gyro_bias" in self._draws:
             specific_force = specific_force + bias[:, :3]
             gyro = gyro + bias[:, 3:]
-        course_index, steps = self._course_index[rows], self._steps[rows]
-        if cfg.observation == "deployable":
-            return self._observe_deployable(ids, rows, s, rotmat, specific_force, gyro,
-                                            course_index, steps)
+        readings = Readings(
+            rows=rows, state=s, rotmat=rotmat, rpy=rpy, specific_force=specific_force,
+            gyro=gyro, course_index=self._course_index[rows], steps=self._steps[rows],
+            last_action=self._last_action[rows], track=self.track_batch,
+            env_tracks=self.env_tracks, camera_rng=self._camera_rng)
         out = self._obs if ids is None else np.empty((ids.size, self.obs_dim), dtype=np.float32)
-        self._fill_state_observation(out, cfg.observation, s, rows, rotmat,
-                                     quat_to_euler(s.quaternion) if rpy is None else rpy,
-                                     specific_force, gyro, course_index, steps)
+        self.observer.observe(readings, out)
         if ids is not None:
             self._obs[ids] = out
         return self._obs
@@ -749,35 +631,12 @@ class DroneRacingEnv(VectorEnv):
                 "39-D observation of the true state)")
         s = self._state
         out = np.empty((self.num_envs, 39), dtype=np.float32)
-        return self._fill_state_observation(
-            out, kind, s, self._rows, quat_to_rotmat(s.quaternion), quat_to_euler(s.quaternion),
-            self._specific_force, s.angular_velocity, self._course_index, self._steps)
-
-    def _fill_state_observation(self, out, kind, s, rows, rotmat, rpy, specific_force, gyro,
-                                course_index, steps) -> np.ndarray:
-        """Fill ``out`` with the 39-D ``race39`` / ``gate_frame`` / ``gate_pose`` observation
-        of the envs ``rows`` (state ``s`` of those rows, IMU readings as given); returns it."""
-        ta = self.track_batch
-        ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
-                                LOOKAHEAD_GATES)
-        position, velocity = s.position, s.velocity
-        if kind in POSITION_FREE:
-            position, velocity, rpy = gate_frame_view(position, velocity, rpy,
-                                                      *self._frames(rows, course_index))
-        build_observation(
-            out, position=position, velocity=velocity, rotmat=rotmat, rpy=rpy,
-            angular_velocity=s.angular_velocity, specific_force_body=specific_force,
-            gyro_body=gyro,
-            lookahead_offsets=ta.centers[rows[:, None], ahead] - s.position[:, None, :],
-            velocity_world=s.velocity,
-            course_progress=np.minimum(course_index / ta.course_length[rows], 1.0),
-            time_fraction=np.minimum(steps / self.max_steps, 1.0),
-            target_gate_fraction=(course_index % ta.num_gates[rows]) / ta.num_gates[rows],
-        )
-        if kind == "gate_pose":
-            fill_gate_pose(out, rotmat, ta.normals[rows[:, None], ahead[:, :2]],
-                           2.0 * ta.half_size[rows[:, None], ahead[:, :2]])
-        return out
+        return StateObserver(kind, self.max_steps).observe(Readings(
+            rows=self._rows, state=s, rotmat=quat_to_rotmat(s.quaternion),
+            rpy=quat_to_euler(s.quaternion), specific_force=self._specific_force,
+            gyro=s.angular_velocity, course_index=self._course_index, steps=self._steps,
+            last_action=self._last_action, track=self.track_batch, env_tracks=self.env_tracks,
+            camera_rng=self._camera_rng), out)
 
     def privileged_observation(self) -> np.ndarray:
         """(N, 39 + D) what a critic may see that a pilot may not: the gate-frame 39-D
@@ -800,86 +659,3 @@ class DroneRacingEnv(VectorEnv):
                      {"imu_accel_noise": self.config.imu_accel_noise,
                       "imu_gyro_noise": self.config.imu_gyro_noise})
         return sum(v.shape[1] for v in probe.values())
-
-    # --- the deployable observation's camera ------------------------------------------------
-
-    def _init_camera(self) -> None:
-        """Frames at the camera rate, held between frames, shown ``latency`` after capture
-        (both rounded to control periods; the frame clock restarts with each episode)."""
-        cam, n = self.config.camera, self.num_envs
-        self._camera_latency_steps = int(round(cam.latency * self.config.control_hz))
-        ring = self._camera_latency_steps + 1
-        shape = (n, 2, DEPLOYABLE_GATES, 4, 3)  # current and previous frame
-        self._shown = np.zeros(shape)
-        self._shown_age = np.zeros(n)
-        self._captured = np.zeros((n, ring, DEPLOYABLE_GATES, 4, 3))
-        self._frame_source = None  # set after the tracks, for source = "frames"
-
-    def _frame_step(self, steps: np.ndarray) -> np.ndarray:
-        """Whether a camera frame is captured at each env's control step ``steps``."""
-        rate = self.config.camera.rate_hz / self.config.control_hz
-        return (steps == 0) | (np.floor(steps * rate) > np.floor((steps - 1) * rate))
-
-    def _observe_deployable(self, ids, rows, s, rotmat, specific_force, gyro, course_index,
-                            steps) -> np.ndarray:
-        ta, cam = self.track_batch, self.config.camera
-        ahead = lookahead_gates(course_index, ta.course_length[rows], ta.num_gates[rows],
-                                DEPLOYABLE_GATES)
-        r = rows[:, None]
-        centers, lat, up = ta.centers[r, ahead], ta.laterals[r, ahead], ta.ups[r, ahead]
-        half = ta.half_size[r, ahead][..., None, None]
-        signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
-        corners = (centers[:, :, None] + half * (signs[None, None, :, :1] * lat[:, :, None]
-                                                 + signs[None, None, :, 1:] * up[:, :, None]))
-        rel = corners - s.position[:, None, None, :]
-        body = np.einsum("nji,ngcj->ngci", rotmat, rel)
-        features = corner_features(body, cam, self._camera_rng)  # (n, G, 4, 3)
-        if self._frame_source is not None:  # the frames captured now, from pixels
-            capture = np.flatnonzero(self._frame_step(steps))
-            if capture.size:
-                ids_now = rows[capture]
-                features[capture] = self._frame_source(
-                    ids_now, [self.env_tracks[i] for i in ids_now], s.position[capture],
-                    s.quaternion[capture], course_index[capture])
-        lat_steps = self._camera_latency_steps
-        ring = lat_steps + 1
-        self._captured[rows, steps % ring] = features
-        shown_step = steps - lat_steps
-        new = (shown_step >= 0) & self._frame_step(np.maximum(shown_step, 0))
-        if new.any():
-            got = rows[new]
-            self._shown[got, 1] = self._shown[got, 0]
-            self._shown[got, 0] = self._captured[got, shown_step[new] % ring]
-            self._shown_age[got] = 0.0
-        self._shown_age[rows[~new]] += self.control_dt
-        L = DEPLOYABLE_LAYOUT
-        out = self._obs if ids is None else np.empty((ids.size, self.obs_dim), dtype=np.float32)
-        out[:, L["imu_specific_force"]] = specific_force
-        out[:, L["imu_gyro"]] = gyro
-        out[:, L["last_action"]] = self._last_action[rows]
-        out[:, 10] = np.minimum(course_index / ta.course_length[rows], 1.0)
-        out[:, 11] = np.minimum(steps / self.max_steps, 1.0)
-        out[:, 12] = (course_index % ta.num_gates[rows]) / ta.num_gates[rows]
-        out[:, 13] = self._shown_age[rows] + lat_steps * self.control_dt
-        out[:, 14:38] = self._shown[rows, 0].reshape(len(rows), -1)
-        out[:, 38:62] = self._shown[rows, 1].reshape(len(rows), -1)
-        if ids is not None:
-            self._obs[ids] = out
-        return self._obs
-
-    def _frames(self, rows: np.ndarray, course_index: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """(origin (n, 3), heading (n,)) of each env's gate frame: the last gate it passed,
-        or its track's start pose before the first."""
-        ta = self.track_batch
-        origin = ta.start_position[rows].copy()
-        heading = ta.start_yaw[rows].copy()
-        passed = course_index > 0
-        if passed.any():
-            r = rows[passed]
-            last = (course_index[passed] - 1) % ta.num_gates[r]
-            origin[passed] = ta.centers[r, last]
-            normal = ta.normals[r, last]
-            heading[passed] = np.arctan2(normal[:, 1], normal[:, 0])
-        return origin, heading
-

@@ -228,7 +228,7 @@ def test_an_env_with_frames_as_its_camera_reads_the_corners_the_model_projects()
         assert (corners_a[..., 2] == corners_b[..., 2]).all() and corners_b[..., 2].all()
         assert _pixel_error(corners_a, corners_b).max() < 2.5
         a, b = frames.step(hover)[0], model.step(hover)[0]
-    assert frames._frame_source.frames == 2 * 4  # 30 fps of 50 Hz: steps 0, 2, 4, 5
+    assert frames.observer.frame_source.frames == 2 * 4  # 30 fps of 50 Hz: steps 0, 2, 4, 5
     frames.close()
 
     near = icarus.make_env("mujoco", "circle-8", camera={"source": "frames"}, **kw)
