@@ -55,7 +55,8 @@ class DroneParams(BaseModel):
     inertia: Vec3 = Field(description="Principal inertia (body x, y, z), kg m^2.")
     arm_length: float = Field(gt=0, allow_inf_nan=False, description="Centre to motor, m.")
     collision_radius: float = Field(
-        gt=0, allow_inf_nan=False, description="Bounding radius for ground contact, m."
+        gt=0, allow_inf_nan=False,
+        description="Bounding radius for ground and gate-frame contact (icarus.race), m.",
     )
 
     # --- motors and thrust ----------------------------------------------------------------

@@ -259,7 +259,9 @@ class DroneRacingEnv(VectorEnv):
             passed = np.zeros(self.num_envs, dtype=bool)
             frame_hit = passed
         else:
-            passed, frame_hit = gate_events(prev.position, state.position, ta, target)
+            passed, frame_hit = gate_events(prev.position, state.position, ta, target,
+                                            radius=self.drone.collision_radius,
+                                            depth=self.config.gate_depth)
         cause = crash_cause(
             state.position, finite, frame_hit, ta, self.drone.collision_radius
         )

@@ -73,6 +73,12 @@ class EnvConfig(BaseModel):
         0.3, gt=0, allow_inf_nan=False,
         description="Hover task: success if within this distance of the target at the time limit.",
     )
+    gate_depth: float = Field(
+        0.26, ge=0, le=2, allow_inf_nan=False,
+        description="Depth of every gate's frame along its passage direction, m: the drone "
+        "(its drone's collision_radius) hits the frame anywhere in that depth, from the front "
+        "or the side. 0.26: the competition's gates (official specification); 0: a flat gate.",
+    )
     reward: RewardConfig = Field(default_factory=RewardConfig)
     backend_options: dict[str, Any] = Field(
         default_factory=dict,

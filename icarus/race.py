@@ -4,11 +4,23 @@ These functions take arrays and return arrays; nothing here touches a
 simulator, so every case is testable by building positions by hand.
 
 Gate passage is geometry: the segment between two successive drone
-positions must cross the gate's plane along its normal, and the crossing
-point must lie inside the opening. A crossing through the frame band (in
-either direction) is a collision. The drone is treated as a point at its
-centre of mass; a drone that crosses within one step still passes, however
-fast, because the test uses the segment and not the end points.
+positions must cross the gate's mid plane along its normal, and the
+crossing point must lie inside the opening by the drone's collision radius
+(``radius``). The frame is a solid square ring, ``frame_width`` wide around
+the opening and ``depth`` deep along the normal (centred on the gate's
+plane); the drone collides with it when the segment, widened by the radius,
+meets that solid anywhere, in either direction and from any side: a chassis
+in the frame while its centre is inside the opening, and a side-on strike
+into the frame's depth without crossing the plane, are crashes. A drone that
+crosses within one step still passes, however fast, because the test uses
+the segment and not the end points.
+
+For the frame the drone is a cube of half-side ``radius`` aligned with the
+gate, which holds the sphere of that radius: through the opening (flat inner
+walls) the test is exact for the sphere, at the frame's outer and front edges
+it is conservative by at most (sqrt(3) - 1) * radius. ``radius = 0`` and
+``depth = 0`` give a point through a flat gate (the generator's racing-line
+check).
 
 Tracks come batched (``TrackBatch``): env i flies row i, so every env may
 fly a track of its own; padded gate slots never cross and are masked.
@@ -52,23 +64,74 @@ def plane_crossings(
     return forward, backward, radial
 
 
-def gate_events(
-    prev_pos: np.ndarray, pos: np.ndarray, track: TrackBatch, target_gate: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """(passed, frame_hit), both (N,) bool.
+def frame_contacts(
+    prev_pos: np.ndarray, pos: np.ndarray, track: TrackBatch, radius: float = 0.0,
+    depth: float = 0.0,
+) -> np.ndarray:
+    """(N, G) bool: the segment prev_pos -> pos, widened by ``radius``, meets a gate's frame.
 
-    ``passed``: the target gate (index into the track's gates) was crossed
-    along its normal inside the opening. ``frame_hit``: any gate's frame band
-    was crossed, in either direction. Passing beside a gate, or backwards
-    through its opening, is neither.
+    The frame of gate g is the solid {|d| <= depth/2, h <= c <= h + w} in the gate's axes
+    (d along the normal, c = max(|lateral|, |up|), h the opening's half size, w the frame
+    width); widened by the drone's cube it is {|d| <= depth/2 + radius,
+    h - radius <= c < h + w + radius}. The segment is clipped to that slab along d, and c,
+    a convex function along a line, takes every value between its least and its greatest
+    on the clipped piece: the piece meets the band when they straddle it. The least lies
+    at an end of the piece or where lateral or up is zero or |lateral| = |up|.
     """
-    forward, backward, radial = plane_crossings(prev_pos, pos, track)
-    inside = radial < track.half_size
-    in_frame = ~inside & (radial < track.half_size + track.frame_width)
+    rel_prev = prev_pos[:, None, :] - track.centers  # (N, G, 3)
+    step = (pos - prev_pos)[:, None, :]
+    d0 = np.einsum("ngk,ngk->ng", rel_prev, track.normals)
+    d1 = np.einsum("ngk,ngk->ng", step, track.normals)
+    u0 = np.einsum("ngk,ngk->ng", rel_prev, track.laterals)
+    u1 = np.einsum("ngk,ngk->ng", step, track.laterals)
+    v0 = np.einsum("ngk,ngk->ng", rel_prev, track.ups)
+    v1 = np.einsum("ngk,ngk->ng", step, track.ups)
+    half_depth = depth / 2 + radius
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # the piece of t in [0, 1] with |d0 + t d1| <= half_depth
+        moving = d1 != 0.0
+        ta = np.where(moving, (-half_depth - d0) / d1, -np.inf)
+        tb = np.where(moving, (half_depth - d0) / d1, np.inf)
+        lo = np.maximum(np.minimum(ta, tb), 0.0)
+        hi = np.minimum(np.maximum(ta, tb), 1.0)
+        in_slab = np.where(moving, lo <= hi, np.abs(d0) <= half_depth)
+        lo = np.where(in_slab, lo, 0.0)
+        hi = np.where(in_slab, hi, 0.0)
+
+        def cheb(t: np.ndarray) -> np.ndarray:
+            return np.maximum(np.abs(u0 + t * u1), np.abs(v0 + t * v1))
+
+        ends = (cheb(lo), cheb(hi))
+        least = np.minimum(*ends)
+        for num, den in ((-u0, u1), (-v0, v1), (v0 - u0, u1 - v1), (-(u0 + v0), u1 + v1)):
+            t = np.where(den != 0.0, num / den, lo)
+            least = np.minimum(least, cheb(np.clip(np.nan_to_num(t, nan=0.0), lo, hi)))
+    greatest = np.maximum(*ends)
+    band_in = track.half_size - radius
+    band_out = track.half_size + track.frame_width + radius
+    return in_slab & (greatest >= band_in) & (least < band_out) & track.valid
+
+
+def gate_events(
+    prev_pos: np.ndarray, pos: np.ndarray, track: TrackBatch, target_gate: np.ndarray,
+    radius: float = 0.0, depth: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(passed, frame_hit), both (N,) bool, for a drone of collision ``radius`` (m) through
+    gates ``depth`` (m) deep.
+
+    ``passed``: the target gate (index into the track's gates) was crossed along its
+    normal with the centre inside the opening by ``radius``, clear of its frame.
+    ``frame_hit``: the drone met any gate's frame (``frame_contacts``), in either
+    direction, from the front or the side. Passing beside a gate, or backwards through
+    its opening, is neither.
+    """
+    forward, _, radial = plane_crossings(prev_pos, pos, track)
+    contact = frame_contacts(prev_pos, pos, track, radius, depth)
     rows = np.arange(pos.shape[0])
-    passed = forward[rows, target_gate] & inside[rows, target_gate]
-    frame_hit = ((forward | backward) & in_frame).any(axis=1)
-    return passed, frame_hit
+    passed = (forward[rows, target_gate]
+              & (radial[rows, target_gate] < track.half_size[rows, target_gate] - radius)
+              & ~contact[rows, target_gate])
+    return passed, contact.any(axis=1)
 
 
 def crash_cause(

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import icarus
+from icarus.drone import RACER
 from icarus.errors import IcarusUserError
 from icarus.observation import GATE_POSE_LAYOUT, OBS_LAYOUT
 from icarus.race import gate_events, lookahead_gates, plane_crossings
@@ -137,7 +138,12 @@ def fly(env, steps=2000):
 
 def test_a_track_per_env_flies_like_each_track_alone():
     names = ["straight-3", "slalom-5", "circle-4", "split-s"]
-    quiet = dict(start_position_noise=0.0, start_yaw_noise=0.0, episode_time=15.0)
+    # the scripted pilot grazes the frames' edges: a drone of 1 mm collision radius through
+    # flat gates (nearly the point of the first race logic) flies every course, so the
+    # comparison covers whole courses
+    thin = {**RACER.to_dict(), "collision_radius": 0.001}
+    quiet = dict(start_position_noise=0.0, start_yaw_noise=0.0, episode_time=15.0,
+                 drone=thin, gate_depth=0.0)
     mixed = fly(icarus.make_env("mujoco", names, num_envs=4, seed=0, **quiet))
     alone = [fly(icarus.make_env("mujoco", name, num_envs=1, seed=0, **quiet))[0]
              for name in names]

@@ -298,7 +298,9 @@ class World:
                 self.specific_force = world_to_body(
                     quat_to_rotmat(state.quaternion), (accel + [0.0, 0.0, GRAVITY])[None])[0]
             target = np.array([self.course_index % int(self.track.num_gates[0])])
-            passed, frame_hit = gate_events(prev.position, state.position, self.track, target)
+            passed, frame_hit = gate_events(prev.position, state.position, self.track, target,
+                                            radius=self.drone.collision_radius,
+                                            depth=self.env.config.gate_depth)
             self.time_ns += self.tick_ns
             race_ns = self.time_ns - self.race_start_ns
             if passed[0] and self.finish_ns < 0:
