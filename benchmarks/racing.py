@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _fly(course: str, drone: str, policy: str, episodes: int, seed: int) -> dict:
     from icarus import make_env
-    from icarus.cli import env_config_from
     from icarus.evaluation import evaluate, summarize
+    from icarus.evaluation.plan import env_config_from
     from icarus.policies.loader import load_policy, run_env_table
 
     run_env = run_env_table(policy)
