@@ -12,6 +12,7 @@ from .camera import CameraConfig
 from .drone import PRESETS, DroneParams, resolve_drone
 from .dynamics.randomize import RandomizeConfig
 from .errors import IcarusUserError, format_validation_error
+from .estimation.config import EstimatorConfig
 from .reward import RewardConfig
 
 
@@ -65,6 +66,17 @@ class EnvConfig(BaseModel):
         "'deployable' (62-D) what a pilot without pose gets: IMU, last action, race status "
         "and the camera's gate corners ([env.camera]). See docs/observation.md.",
     )
+    state_source: Literal["truth", "estimate"] = Field(
+        "truth",
+        description="What a state observation (race39, gate_frame, gate_pose) is built from: "
+        "'truth' (the simulator's state) or 'estimate' (the visual-inertial filter's, from the "
+        "IMU, the camera model's gate corners and the race status only: [env.estimator], "
+        "docs/estimation.md), so a pilot trained on the truth flies on the estimate unchanged.",
+    )
+    estimator: EstimatorConfig = Field(
+        default_factory=EstimatorConfig,
+        description="The filter of state_source = 'estimate' (icarus.estimation).",
+    )
     camera: CameraConfig = Field(
         default_factory=CameraConfig,
         description="The camera of the deployable observation (icarus.camera).",
@@ -114,6 +126,15 @@ class EnvConfig(BaseModel):
                 f"physics_hz ({self.physics_hz}) must be a whole multiple of control_hz "
                 f"({self.control_hz}); for example {self.control_hz * 10}"
             )
+        return self
+
+    @model_validator(mode="after")
+    def _estimate_needs_a_state_view(self) -> EnvConfig:
+        if self.state_source == "estimate" and self.observation == "deployable":
+            raise ValueError(
+                "state_source = 'estimate' fills a state observation (race39, gate_frame, "
+                "gate_pose) from the estimator; the 'deployable' observation reads the "
+                "sensors themselves: drop state_source or pick a state observation")
         return self
 
     @classmethod

@@ -212,4 +212,9 @@ def make_observer(config: Any, num_envs: int, max_steps: int) -> Observer:
     """The observer of ``config.observation`` (an ``EnvConfig``)."""
     if config.observation == "deployable":
         return DeployableObserver(config.camera, num_envs, config.control_hz, max_steps)
+    if config.state_source == "estimate":  # the state view on the filter's state
+        from .estimation.observer import EstimatingObserver
+
+        return EstimatingObserver(StateObserver(config.observation, max_steps), config,
+                                  num_envs, max_steps)
     return StateObserver(config.observation, max_steps)

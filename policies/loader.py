@@ -44,7 +44,7 @@ NAMED_POLICIES: dict[str, Callable[[DroneRacingEnv], Any] | None] = {
 
 def shipped_pilots() -> list[dict[str, Any]]:
     """What each shipped pilot was made for: name, drone, track, backend, observation,
-    intended_for (the backends it is meant to fly), episode_time (its file's, or None)."""
+    state_source ("truth" or "estimate": what it was trained to read), intended_for (the backends it is meant to fly), episode_time (its file's, or None)."""
     import json
 
     import numpy as np
@@ -57,6 +57,9 @@ def shipped_pilots() -> list[dict[str, Any]]:
                     "track": meta.get("track", meta.get("trained_on")),
                     "backend": meta.get("backend"),
                     "observation": meta.get("observation", "race39"),
+                    # what its state observation is built from ([env] state_source)
+                    "state_source": meta.get("env_defaults", {}).get(
+                        "state_source", meta.get("state_source", "truth")),
                     "control_hz": meta.get("control_hz"),
                     "intended_for": meta.get("intended_for", [meta.get("backend")]),
                     "episode_time": meta.get("env_defaults", {}).get("episode_time"),

@@ -72,6 +72,13 @@ class EstimatorConfig(BaseModel):
     iterations: int = Field(
         2, ge=1, le=10, description="Gauss-Newton iterations of each corner update "
         "(iterated EKF; 1: a plain EKF update).")
+    gyro_end_weight: float | None = Field(
+        None, ge=0, le=1, allow_inf_nan=False,
+        description="Weight of a control period's end gyro reading in the mean body rate "
+        "the filter integrates over it (the start reading gets the rest). None: from the "
+        "drone's first-order rate loop (its rate_gain: 0.53-0.56 for the racer at 50 Hz), "
+        "0.5 for other rate controllers. At racing rates a 50 Hz point-sampled gyro is the "
+        "filter's largest error; this weighting halves it on circle-8 (docs/estimation.md).")
     tilt_deg: float | None = Field(
         None, ge=-90, le=90, description="Camera up-tilt the filter assumes, deg (None: "
         "[env.camera] tilt_deg).")

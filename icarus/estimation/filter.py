@@ -39,6 +39,18 @@ def initial_covariance(config: EstimatorConfig, num: int) -> np.ndarray:
     return np.broadcast_to(np.diag(d), (num, ERROR_DIM, ERROR_DIM)).copy()
 
 
+def gyro_end_weight(rate_gain: np.ndarray, dt: float) -> np.ndarray:
+    """(3,) the weight of the end reading in the mean body rate over a period of ``dt``
+    when the rate follows a first-order loop of gain ``rate_gain`` (1/s) from the start
+    reading to the end one: ``w(t) = c + (w0 - c) exp(-t k)``, whose mean is ``(1 - b)
+    w0 + b w1`` with ``b = (1 - m) / (1 - E)``, ``E = exp(-k dt)``, ``m = (1 - E) / (k
+    dt)``. A slow loop gives 0.5 (the trapezoid), a fast one nearly 1."""
+    x = np.maximum(np.asarray(rate_gain, dtype=np.float64) * dt, 1e-6)
+    e = np.exp(-x)
+    m = (1.0 - e) / x
+    return np.where(x < 1e-3, 0.5, (1.0 - m) / np.maximum(1.0 - e, 1e-12))
+
+
 class GateCornerESKF:
     """``num_envs`` filters, one per env (arrays env index first)."""
 
@@ -56,6 +68,8 @@ class GateCornerESKF:
         self._hist_imu = np.zeros((n, h, 6))  # the sample that led into each period
         self._last_gyro = np.zeros((n, 3))
         self.dropped_frames = 0  # frames older than the history
+        #: (3,) weight of a period's end gyro reading in its mean rate (the start's: 1 - it)
+        self.gyro_end_weight = np.full(3, 0.5)
 
     def start(self, ids: np.ndarray, position: np.ndarray, quaternion: np.ndarray,
               velocity: np.ndarray | None = None, gyro: np.ndarray | None = None) -> None:
@@ -77,7 +91,8 @@ class GateCornerESKF:
         """One control period for envs ``ids``: the accelerometer's mean specific force
         over it and the gyro at its end (the rate used is the mean of the period's two
         gyro readings)."""
-        rate = 0.5 * (self._last_gyro[ids] + gyro)
+        w = self.gyro_end_weight
+        rate = (1.0 - w) * self._last_gyro[ids] + w * gyro
         self._last_gyro[ids] = gyro
         self.x[ids], self.P[ids] = predict(self.x[ids], self.P[ids], specific_force, rate,
                                            self.dt, self._q)

@@ -43,6 +43,9 @@ class EpisodeResult:
     gate_times: list[float] = field(default_factory=list)  # s into the episode, per passage
     track_id: int = 0  # the track's index in a list, or its generator seed
     track_level: int = 0  # the generator difficulty level (0 for a fixed track)
+    #: On the estimate (``[env] state_source = "estimate"``): the estimator's errors at each
+    #: step (``EstimatingObserver.episode_errors``), for ``metrics.estimator``; not written.
+    estimator: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
 
 def evaluate(
@@ -140,6 +143,8 @@ def _run_round(
                 track_id=int(info["track_id"][i]) if "track_id" in info else 0,
                 track_level=int(info["track_level"][i]) if "track_level" in info else 0,
             )
+            if hasattr(env.observer, "episode_errors"):  # flying on the estimate
+                out[i].estimator = env.observer.episode_errors(i)
             if progress is not None:
                 progress(1)
         active &= ~done
@@ -186,9 +191,20 @@ def summarize(results: list[EpisodeResult], meta: dict[str, Any]) -> dict[str, A
             "avg_episode_reward": _mean([r.reward for r in results]),
             "gate_reach_pct": reach,
             "crash_causes": dict(crashes),
+            **_estimator_metrics(results),
         },
         **meta,
     }
+
+
+def _estimator_metrics(results: list[EpisodeResult]) -> dict[str, Any]:
+    """``{"estimator": ...}`` when the episodes flew on the estimate, else nothing."""
+    got = [r.estimator for r in results if r.estimator is not None]
+    if not got:
+        return {}
+    from ..estimation.metrics import estimator_metrics
+
+    return {"estimator": estimator_metrics(got)}
 
 
 def write_report(report: dict[str, Any], path: Path, results: list[EpisodeResult] | None = None,
@@ -196,7 +212,8 @@ def write_report(report: dict[str, Any], path: Path, results: list[EpisodeResult
     """Write the report as JSON (atomically: a temporary file, then a rename)."""
     data = dict(report)
     if include_episodes and results is not None:
-        data["episode_results"] = [asdict(r) for r in results]
+        data["episode_results"] = [{k: v for k, v in asdict(r).items() if k != "estimator"}
+                                   for r in results]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=2) + "\n")
