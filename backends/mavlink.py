@@ -11,6 +11,13 @@ must be 1. The defaults follow the competition's example client (docs/competitio
 listen on 14550 for the simulator's HEARTBEAT, arm, SIM_RESET 31000 and wait for the new
 race's GO; ``race_once`` (``icarus fly``) makes every reset after the first a no-op.
 
+**Without pose** (the deployable observation): the client opens the camera port
+(``camera_listen``, 5600) and the observation comes from the camera stream's detected gate
+corners, the IMU and the race status (``icarus.bridge.camera_observer.StreamObserver``);
+no ATTITUDE, LOCAL_POSITION_NED or ODOMETRY is needed or read by the pilot. The env's own
+race logic then sees the reset pose held (no gate passes, no crash): the simulator's race
+status decides the race, as ``icarus fly`` reads it.
+
 Timing (docs/backends.md, section 6): **lockstep** when the peer accepts ICARUS's handshake
 (``icarus sim-server --lockstep``: each step is answered by exactly one control period and
 its telemetry, so determinism and the conformance checks hold), the **wall clock**
@@ -25,7 +32,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from icarus.bridge.camera import FrameReceiver
+from icarus.bridge.camera_observer import StreamObserver
 from icarus.bridge.client import MavlinkOptions, PeerLink
+from icarus.bridge.link import parse_address
 from icarus.env import DroneRacingEnv
 from icarus.errors import IcarusUserError
 from icarus.state import DroneState
@@ -52,6 +62,26 @@ class MavlinkRaceEnv(DroneRacingEnv):
         self.link = PeerLink(self.backend_options, self.drone, self.config.control_hz,
                              self.backend_seed)
         self._reset_count = 0
+        self.stream: StreamObserver | None = None
+        if self.config.observation == "deployable":
+            self._open_camera()
+
+    def _open_camera(self) -> None:
+        """The deployable observation from the camera stream and the IMU (no pose)."""
+        link = self.link
+        first = next((t for t in self.env_tracks if t is not None), None)
+        try:
+            receiver = FrameReceiver(
+                parse_address(self.backend_options.camera_listen, "camera_listen"),
+                self.config.camera, first.gates[0] if first is not None else None,
+                peer_now=link.peer_now,
+                active_gate=lambda: 0 if link.race is None else link.race.active_gate_index)
+        except IcarusUserError:
+            link.close()
+            raise
+        link.pose_free = True
+        self.stream = StreamObserver(receiver.start(), link, self.max_steps)
+        self.observer = self.stream
 
     def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         self._reset_count += 1
@@ -60,6 +90,8 @@ class MavlinkRaceEnv(DroneRacingEnv):
 
     def physics_step(self, command: np.ndarray) -> None:
         self.link.step(command[0])
+        if self.stream is not None and self.link.sent:
+            self.stream.command_sent(self.link.sent[-1][0])
 
     def physics_state(self) -> DroneState:
         return self.link.state()

@@ -119,11 +119,15 @@ class MavlinkOptions(BaseModel):
         "example: 31000).")
     settle_timeout: float = Field(
         10.0, gt=0, description="s to wait for a sim_reset to settle and its race to start.")
+    camera_listen: str = Field(
+        "udp:0.0.0.0:5600", description="Local udp:HOST:PORT of the camera stream (the "
+        "official example's 5600); opened for a pilot of the deployable observation, which "
+        "then flies on the frames and the IMU, no pose (icarus.bridge.camera).")
     race_once: bool = Field(
         False, description="Reset the simulator once (the first reset) and never again: "
         "`icarus fly` flies one race (a later reset would restart the race just flown).")
 
-    @field_validator("address", "listen")
+    @field_validator("address", "listen", "camera_listen")
     @classmethod
     def _address(cls, value: str) -> str:
         parse_address(value)  # one line naming the value if it is not udp:HOST:PORT
@@ -240,6 +244,10 @@ class PeerLink:
         self._local = self._attitude = None
         self._tick: float | None = None  # peer time of the current control tick
         self._delivered: float | None = None  # local time the last observation was delivered
+        #: Fly without a pose (the deployable observation: camera and IMU); ``state()`` then
+        #: holds the reset pose and carries the IMU.
+        self.pose_free = False
+        self._held: DroneState | None = None
         self.seed = seed
         self.connect()
 
@@ -299,8 +307,9 @@ class PeerLink:
                 return  # another ground station (or ourselves): not the simulator
             if self.last_heartbeat is None and sender is not None:
                 self.peer, self.name = sender, format_address(sender)  # answer whoever sent it
-            if self.last_heartbeat is not None and arrival - self.last_heartbeat > 0.05:
-                self._heartbeat_intervals.append(arrival - self.last_heartbeat)  # not a reply
+            if self.last_heartbeat is not None and arrival - self.last_heartbeat > 0.25:
+                # not a reply to ours (those come within a few ms of the stream's own)
+                self._heartbeat_intervals.append(arrival - self.last_heartbeat)
             self.last_heartbeat = arrival
             self.armed = bool(m.base_mode & ARMED_FLAG)
             self.stats.heartbeats += 1
@@ -523,6 +532,7 @@ class PeerLink:
         own reset and a wait for its new race to start (the drone is then where it puts it).
         With ``race_once``, every reset after the first leaves the simulator alone."""
         self._resets += 1
+        self._held = state.subset(np.array([0])).copy()
         if self.options.race_once and self._resets > 1:
             return
         request = self._next_sequence()
@@ -535,7 +545,8 @@ class PeerLink:
             self._answered = deque(maxlen=64)
             self.send(mavlink.MAVLink_encapsulated_data_message(
                 request, list(packet) + [0] * (253 - len(packet))))
-            self._wait(lambda: request in self._answered and self.pose is not None,
+            self._wait(lambda: request in self._answered
+                       and (self.pose is not None or self.pose_free),
                        self.options.request_timeout, f"the reset (set-state request {request})")
         else:
             self._sim_reset()
@@ -594,7 +605,7 @@ class PeerLink:
                                   (self.options.system, self.options.component)))
 
     def _need_pose(self) -> None:
-        if self.pose is None:
+        if self.pose is None and not self.pose_free:
             raise IcarusUserError(
                 f"the simulator at {self.name} streams no pose (ODOMETRY, or "
                 "LOCAL_POSITION_NED and ATTITUDE); the mavlink backend needs it (round-1 "
@@ -688,6 +699,8 @@ class PeerLink:
         """The newest pose as a one-drone ``DroneState`` (fresh arrays)."""
         self._need_pose()
         p = self.pose
+        if p is None:  # pose-free: the reset pose held, the IMU's rates and force
+            return self._imu_state()
         force = self._period_force
         if force is None:  # before any IMU sample: as if held still
             force = world_to_body(quat_to_rotmat(p.quaternion[None]),
@@ -695,6 +708,20 @@ class PeerLink:
         q = p.quaternion / np.linalg.norm(p.quaternion)
         return DroneState(p.position[None].copy(), q[None].copy(), p.velocity[None].copy(),
                           p.rates[None].copy(), force[None].copy())
+
+
+    def _imu_state(self) -> DroneState:
+        """Without a pose: the reset pose held (the env's race logic sees no motion; the
+        simulator's race status decides), the gyro as body rates, the period's force."""
+        held = self._held.copy() if self._held is not None else DroneState.zeros(1)
+        held.velocity[:] = 0.0
+        if self.imu_last is not None:
+            held.angular_velocity[0] = self.imu_last[2]
+        force = self._period_force
+        if force is None:
+            force = np.array([0.0, 0.0, GRAVITY])
+        return DroneState(held.position, held.quaternion, held.velocity,
+                          held.angular_velocity, force[None].copy())
 
 
 def percentile_ms(values: list[float], q: float) -> float | None:

@@ -145,39 +145,103 @@ def split_frame(frame_id: int, jpeg: bytes, sim_time_ns: int, chunk_size: int = 
             for k, part in enumerate(parts)]
 
 
+#: A frame's JPEG may not exceed this (a 640x360 JPEG at quality 100 is about 0.2 MB):
+#: a chunk that announces more is refused, so a lying ``jpeg_size`` cannot hold memory.
+MAX_FRAME_BYTES = 2_000_000
+#: Frames being assembled at once: an older incomplete one is given up (lost) for a new one.
+MAX_PENDING_FRAMES = 4
+#: A frame id this far below the newest one is a restarted stream (the simulator rebooted,
+#: or the 32-bit id wrapped), not a late chunk: the assembler starts afresh.
+RESTART_GAP = 256
+
+
+@dataclass
+class _Pending:
+    total: int
+    jpeg_size: int
+    sim_time_ns: int
+    parts: dict[int, bytes] = field(default_factory=dict)
+    size: int = 0
+
+
 @dataclass
 class FrameAssembler:
     """Reassembles frames from chunks: duplicates dropped, frames completed in any chunk
-    order, incomplete frames older than a completed one counted lost."""
+    order, incomplete frames older than a completed one counted lost.
 
+    Bad input costs the frame it belongs to, never another one and never the memory: a chunk
+    whose total count, JPEG size or time disagrees with the frame's first chunk, or whose
+    payloads outgrow the announced size, discards that frame (``frames_corrupt``); a JPEG
+    size above ``max_frame_bytes`` is refused; at most ``max_pending`` frames are held."""
+
+    max_frame_bytes: int = MAX_FRAME_BYTES
+    max_pending: int = MAX_PENDING_FRAMES
     frames_completed: int = 0
-    frames_lost: int = 0
+    frames_lost: int = 0  # incomplete when a newer frame completed (or evicted)
+    frames_corrupt: int = 0  # chunks that contradict each other, or a wrong total size
     duplicates: int = 0
-    _pending: dict[int, dict[int, CameraChunk]] = field(default_factory=dict)
+    refused: int = 0  # chunks refused on their own (oversized frame)
+    restarts: int = 0
+    _pending: dict[int, _Pending] = field(default_factory=dict)
     _newest: int = -1
+    _dead: set[int] = field(default_factory=set)  # corrupt frames: their later chunks dropped
 
     def push(self, chunk: CameraChunk) -> tuple[int, int, bytes] | None:
         """Add a chunk; returns (frame_id, sim_time_ns, jpeg) when it completes a frame."""
-        if chunk.frame_id <= self._newest:
-            if chunk.frame_id not in self._pending:  # its frame is done or given up
-                self.duplicates += 1
-                return None
-        parts = self._pending.setdefault(chunk.frame_id, {})
-        if chunk.chunk_id in parts:
+        fid = chunk.frame_id
+        if self._newest >= 0 and fid + RESTART_GAP < self._newest:
+            self._restart()
+        if not 0 < chunk.jpeg_size <= self.max_frame_bytes or not chunk.payload \
+                or chunk.total_chunks > chunk.jpeg_size:  # each chunk carries a byte at least
+            self.refused += 1
+            return None
+        if fid in self._dead or (fid <= self._newest and fid not in self._pending):
+            self.duplicates += 1  # its frame is done, given up or corrupt
+            return None
+        frame = self._pending.get(fid)
+        if frame is None:
+            if len(self._pending) >= self.max_pending:  # the oldest incomplete one goes
+                del self._pending[min(self._pending)]
+                self.frames_lost += 1
+            frame = self._pending[fid] = _Pending(chunk.total_chunks, chunk.jpeg_size,
+                                                  chunk.sim_time_ns)
+        if (chunk.total_chunks, chunk.jpeg_size, chunk.sim_time_ns) != (
+                frame.total, frame.jpeg_size, frame.sim_time_ns):
+            return self._corrupt(fid)
+        if chunk.chunk_id in frame.parts:
             self.duplicates += 1
             return None
-        parts[chunk.chunk_id] = chunk
-        if len(parts) < chunk.total_chunks:
+        frame.parts[chunk.chunk_id] = chunk.payload
+        frame.size += len(chunk.payload)
+        if frame.size > frame.jpeg_size:
+            return self._corrupt(fid)
+        if len(frame.parts) < frame.total:
             return None
-        jpeg = b"".join(parts[k].payload for k in range(chunk.total_chunks))
-        del self._pending[chunk.frame_id]
-        if len(jpeg) != chunk.jpeg_size:
-            self.frames_lost += 1
+        del self._pending[fid]
+        if frame.size != frame.jpeg_size:
+            self.frames_corrupt += 1
             return None
-        older = [f for f in self._pending if f < chunk.frame_id]
+        jpeg = b"".join(frame.parts[k] for k in range(frame.total))
+        older = [f for f in self._pending if f < fid]
         for f in older:
             del self._pending[f]
         self.frames_lost += len(older)
-        self._newest = max(self._newest, chunk.frame_id)
+        self._newest = max(self._newest, fid)
+        self._dead = {f for f in self._dead if f > self._newest - RESTART_GAP}
         self.frames_completed += 1
-        return chunk.frame_id, chunk.sim_time_ns, jpeg
+        return fid, frame.sim_time_ns, jpeg
+
+    def _corrupt(self, fid: int) -> None:
+        del self._pending[fid]
+        self._dead.add(fid)
+        if len(self._dead) > 4 * self.max_pending:
+            self._dead.discard(min(self._dead))
+        self.frames_corrupt += 1
+        return None
+
+    def _restart(self) -> None:
+        self.frames_lost += len(self._pending)
+        self._pending.clear()
+        self._dead.clear()
+        self._newest = -1
+        self.restarts += 1

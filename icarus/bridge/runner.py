@@ -14,6 +14,11 @@ levels the drone and descends at ``descent_rate`` (closed loop on the pose while
 arrives, dead reckoning on its own commands when none does) for ``failsafe_time`` s or
 until the drone is down, and says why.
 
+A pilot of the deployable observation flies without a pose: the ``mavlink`` backend feeds
+it the camera stream's gate corners and the IMU (``icarus.bridge.camera_observer``), and the
+report adds the camera's figures (frames detected and lost, the latency budget from a
+frame's capture to the first command on it).
+
 The flight log is a ``icarus.sysid.Recording`` (its one CSV writer): ``icarus sysid --log``
 fits a drone file to it.
 """
@@ -135,11 +140,11 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
 
     check_policy_spec(policy, allow_pickle)
     settings = _pilot_env(policy)
-    if settings.get("observation") == "deployable":
+    pose_free = settings.get("observation") == "deployable"  # camera frames and the IMU
+    if pose_free and log is not None:
         raise IcarusUserError(
-            f"policy {policy} flies the deployable observation (camera gate corners); the "
-            "bridge does not feed camera frames to a pilot yet, so `icarus fly` flies pilots "
-            "of the race39, gate_frame or gate_pose observation (docs/competition.md)")
+            f"--log {log}: policy {policy} flies without a pose (the camera stream and the "
+            "IMU), and a flight log for `icarus sysid` needs the pose; drop --log")
     track_obj = get_track(track or home_track(policy) or "straight-3")
     if drone is not None:
         settings["drone"] = drone
@@ -218,6 +223,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
     if link.race is not None and outcome == "completed" and peer is None:
         outcome = "not finished (the simulator's race status)"
     figures = link_figures(link.stats)
+    stream = getattr(env, "stream", None)
     return {
         "completed": bool(completed),
         "lap_time": lap_peer if lap_peer is not None else lap_env,
@@ -234,5 +240,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
         "connect": connect,
         "drone": env.drone.name,
         "control_hz": env.config.control_hz,
+        "pose_free": pose_free,
+        "camera": None if stream is None else stream.figures(),
         "log": None if log is None or not steps else str(log),
     }

@@ -27,7 +27,8 @@ import time
 from pathlib import Path
 
 from ..state import quat_to_euler
-from .codecs import SET_STATE_TYPE, PacketError, SetState, split_frame
+from .camera_sender import FrameSender
+from .codecs import SET_STATE_TYPE, PacketError, SetState
 from .link import (
     ARM_COMMAND,
     DENIED_BUSY,
@@ -68,7 +69,7 @@ class SimServer:
         self.commands = 0
         self.rejected = 0  # messages that could not be handled (malformed fields)
         self.overruns = 0  # real time: ticks the loop fell more than 0.1 s behind
-        self.frame_id = 0
+        self.camera: FrameSender | None = None  # real time, --camera blank or render
         self._beacon = 0.0
         self._log_file = None
         self._log = None
@@ -102,7 +103,14 @@ class SimServer:
         finally:
             self.close()
 
+    @property
+    def frame_id(self) -> int:
+        """Camera frames sent so far."""
+        return 0 if self.camera is None else self.camera.frame_id
+
     def close(self) -> None:
+        if self.camera is not None:
+            self.camera.close()
         self.sock.close()
         if self._log_file is not None:
             self._log_file.close()
@@ -123,6 +131,8 @@ class SimServer:
         world = self.world
         dt = 1.0 / self.cfg.physics_hz
         log_every = max(1, self.cfg.physics_hz // 100)
+        if self.cfg.camera != "off":
+            self.camera = FrameSender(world.env.track, self.cfg.camera, self._send_chunks)
         t0 = time.monotonic()
         done = 0
         while not self._stop.is_set():
@@ -142,8 +152,10 @@ class SimServer:
                         and race_time >= self.cfg.mute_after:
                     self.muted = True
                 self._broadcast(messages)
-                if self.cfg.camera != "off" and world.camera.due(world.time_ns):
-                    self._send_frame(world)
+                if self.camera is not None and world.camera.due(world.time_ns) \
+                        and not self.muted:  # the capture time is this tick's
+                    self.camera.capture(world.state.position[0], world.state.quaternion[0],
+                                        world.time_ns)
                 if self._log is not None and done % log_every == 0:
                     self._write_log(world)
             for r in self.sock.receive(t0 + (done + 1) * dt - time.monotonic()):
@@ -154,7 +166,7 @@ class SimServer:
         out = [self.client] if self.client is not None else []
         if not self.cfg.strict:
             now = time.monotonic()
-            out += [a for a, heard in self.clients.items()
+            out += [a for a, heard in list(self.clients.items())  # camera thread too
                     if now - heard <= _CLIENT_TIMEOUT and a not in out]
         return out
 
@@ -165,12 +177,9 @@ class SimServer:
             for m in messages:
                 self.sock.send(m, address)
 
-    def _send_frame(self, world: World) -> None:
-        if self.muted:
-            return
-        jpeg = world.render()
-        self.frame_id += 1
-        packets = [c.pack() for c in split_frame(self.frame_id, jpeg, world.time_ns)]
+    def _send_chunks(self, packets: list[bytes]) -> None:
+        """One frame's chunks to the camera port of every host in the audience (from the
+        camera's thread)."""
         for host in {address[0] for address in self._audience()}:
             for p in packets:
                 for _ in range(2):  # the simulator sends every packet twice

@@ -78,6 +78,9 @@ def sim_server(
         help="Camera stream on --camera-port: off, blank or render (gate frames drawn).")] = (
         "off"),
     camera_port: Annotated[int, typer.Option(help="UDP port of the camera stream.")] = 5600,
+    camera_hz: Annotated[float, typer.Option(
+        help="Camera frames per second on the simulated clock (the competition's: 30).")] = (
+        30.0),
     roll_sign: Annotated[int, typer.Option(
         help="Its roll-rate sign relative to FRD (sources disagree: -1 or 1).")] = 1,
     pitch_sign: Annotated[int, typer.Option(help="Its pitch-rate sign (FRD).")] = 1,
@@ -119,8 +122,9 @@ def sim_server(
                        client_port=client_port, strict=strict, lockstep=lockstep,
                        duration=duration, physics_hz=physics_hz, imu_hz=imu_hz,
                        imu_jitter=imu_jitter, pose=pose, pose_hz=pose_hz, camera=camera,
-                       camera_port=camera_port, roll_sign=roll_sign, pitch_sign=pitch_sign,
-                       yaw_sign=yaw_sign, rate_scale=_triple(rate_scale, "--rate-scale"),
+                       camera_port=camera_port, camera_hz=camera_hz, roll_sign=roll_sign,
+                       pitch_sign=pitch_sign, yaw_sign=yaw_sign,
+                       rate_scale=_triple(rate_scale, "--rate-scale"),
                        hover_throttle=hover_throttle, throttle_table=_table(throttle_table),
                        settle_time=settle_time, countdown=countdown, mute_after=mute_after,
                        nan_after=nan_after, log=log, seed=seed)
@@ -263,6 +267,12 @@ def print_fly_report(report: dict[str, Any]) -> None:
                   f"std {imu['interval_std_ms']:.1f} ms")
     table.add_row("contacts", f"{report['contact_episodes']} ({report['collision_samples']} "
                               "COLLISION samples)")
+    camera = report.get("camera")
+    if camera is not None:
+        loss = camera["frame_loss"]
+        table.add_row("camera frames", f"{camera['frames_detected']} detected, "
+                      + ("-" if loss is None else f"{100 * loss:.1f} % lost"))
+        table.add_row("frame capture to command", ms(camera["capture_to_command_ms"]))
     if report["failsafe"] is not None:
         table.add_row("failsafe", report["failsafe"]["reason"])
     console.print(table)
