@@ -84,7 +84,7 @@ def main() -> None:
     span = sum(f["camera"]["frames_in_span"] for f in flights)
     sent = sum(f["frames_sent"] for f in flights)
     result = {
-        "provenance": provenance(command),
+        **provenance(command),  # command, commit, clean
         "policy": args.policy,
         "track": args.track,
         "episode_time": args.episode_time,
