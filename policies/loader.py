@@ -44,7 +44,9 @@ NAMED_POLICIES: dict[str, Callable[[DroneRacingEnv], Any] | None] = {
 
 def shipped_pilots() -> list[dict[str, Any]]:
     """What each shipped pilot was made for: name, drone, track, backend, observation,
-    state_source ("truth" or "estimate": what it was trained to read), intended_for (the backends it is meant to fly), episode_time (its file's, or None)."""
+    state_source ("truth" or "estimate": what its state observation was built from in
+    training), intended_for (the backends it is meant to fly), episode_time (its file's,
+    or None)."""
     import json
 
     import numpy as np
