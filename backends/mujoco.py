@@ -21,6 +21,7 @@ import numpy as np
 
 from icarus.drone import DroneParams
 from icarus.env import DroneRacingEnv
+from icarus.physics import Physics, PhysicsSpec
 from icarus.state import GRAVITY, DroneState, quat_to_rotmat
 
 
@@ -56,18 +57,19 @@ def drone_mjcf(
     )
 
 
-class MujocoRaceEnv(DroneRacingEnv):
-    """``DroneRacingEnv`` on MuJoCo; all ``num_envs`` drones in one model."""
+class MujocoPhysics(Physics):
+    """All ``num_envs`` drones in one MuJoCo model."""
 
     backend_name = "mujoco"
     #: MuJoCo's semi-implicit Euler: 3.3x the speed of RK4 for free bodies here, and at
     #: 2-4 ms steps its error is far below the parity tolerance (docs/results.md).
     integrator = "Euler"
 
-    def physics_init(self) -> None:
-        n = self.num_envs
+    def __init__(self, spec: PhysicsSpec):
+        super().__init__(spec)
+        n = spec.num_envs
         self.model = mujoco.MjModel.from_xml_string(
-            drone_mjcf(self.drone, n, self.physics_dt, self.integrator)
+            drone_mjcf(spec.drone, n, spec.physics_dt, self.integrator)
         )
         self.data = mujoco.MjData(self.model)
         if self.model.nq != 7 * n or self.model.nv != 6 * n:
@@ -76,16 +78,17 @@ class MujocoRaceEnv(DroneRacingEnv):
         self._qvel = self.data.qvel.reshape(n, 6)
         self._xfrc = self.data.xfrc_applied[1:]  # body 0 is the world
         self._dof_m0 = self.model.dof_M0.reshape(n, 6)  # a view: mass, mass, mass, Ixx, Iyy, Izz
-        self.dynamics = self.drone_dynamics()
+        self.dynamics = spec.drone_dynamics()
 
-    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+    def reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         self._qpos[env_ids, 0:3] = state.position
         self._qpos[env_ids, 3:7] = state.quaternion
         self._qvel[env_ids, 0:3] = state.velocity
         self._qvel[env_ids, 3:6] = state.angular_velocity
         self.data.qacc_warmstart[:] = 0.0
-        if self.randomized:  # this episode's drones: bodies and drone model
-            batch = self.drone_batch
+        randomized = self.spec.randomized
+        if randomized:  # this episode's drones: bodies and drone model
+            batch = self.spec.drone_batch
             self.model.body_mass[env_ids + 1] = batch.mass[env_ids, 0]
             self.model.body_inertia[env_ids + 1] = batch.inertia[env_ids]
             # MuJoCo keeps the (constant) mass matrix of a "simple" free body in dof_M0,
@@ -93,13 +96,13 @@ class MujocoRaceEnv(DroneRacingEnv):
             # for 256 drones per reset)
             self._dof_m0[env_ids, 0:3] = batch.mass[env_ids]
             self._dof_m0[env_ids, 3:6] = batch.inertia[env_ids]
-        self.dynamics.reset(env_ids, state.angular_velocity, refresh=self.randomized)
+        self.dynamics.reset(env_ids, state.angular_velocity, refresh=randomized)
 
-    def physics_step(self, command: np.ndarray) -> None:
+    def step(self, command: np.ndarray) -> None:
         qpos, qvel, xfrc = self._qpos, self._qvel, self._xfrc
         dynamics = self.dynamics
         dynamics.begin_period()
-        for _ in range(self.substeps):
+        for _ in range(self.spec.substeps):
             rotmat = quat_to_rotmat(qpos[:, 3:7])
             xfrc[:, 0:3], xfrc[:, 3:6] = dynamics.step(command, rotmat, qvel[:, 0:3],
                                                        qvel[:, 3:6])
@@ -108,7 +111,7 @@ class MujocoRaceEnv(DroneRacingEnv):
             np.nan_to_num(xfrc, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
             mujoco.mj_step(self.model, self.data)
 
-    def physics_state(self) -> DroneState:
+    def state(self) -> DroneState:
         return DroneState(
             position=self._qpos[:, 0:3].copy(),
             quaternion=self._qpos[:, 3:7].copy(),
@@ -116,3 +119,10 @@ class MujocoRaceEnv(DroneRacingEnv):
             angular_velocity=self._qvel[:, 3:6].copy(),
             specific_force=self.dynamics.mean_specific_force(),
         )
+
+
+class MujocoRaceEnv(DroneRacingEnv):
+    """``DroneRacingEnv`` flying ``MujocoPhysics`` (what ``make_env(backend="mujoco")``
+    builds), for code that names the env class."""
+
+    physics_class = MujocoPhysics

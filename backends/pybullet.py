@@ -38,6 +38,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from icarus.env import DroneRacingEnv
+from icarus.physics import Physics, PhysicsSpec
 from icarus.state import (
     GRAVITY,
     DroneState,
@@ -83,13 +84,14 @@ with _native_stdout_silenced():
 MAX_ENGINE_VELOCITY = 1.0e4
 
 
-class PybulletRaceEnv(DroneRacingEnv):
-    """``DroneRacingEnv`` on PyBullet; all ``num_envs`` drones in one DIRECT client."""
+class PybulletPhysics(Physics):
+    """All ``num_envs`` drones in one PyBullet DIRECT client."""
 
     backend_name = "pybullet"
 
-    def physics_init(self) -> None:
-        n, params = self.num_envs, self.drone
+    def __init__(self, spec: PhysicsSpec):
+        super().__init__(spec)
+        n, params = spec.num_envs, spec.drone
         with _native_stdout_silenced():
             self._client: bullet_client.BulletClient | None = bullet_client.BulletClient(
                 connection_mode=pybullet.DIRECT
@@ -97,7 +99,7 @@ class PybulletRaceEnv(DroneRacingEnv):
         client = self._client
         client.resetSimulation()
         client.setGravity(0.0, 0.0, -GRAVITY)
-        client.setTimeStep(self.physics_dt)
+        client.setTimeStep(spec.physics_dt)
         client.setPhysicsEngineParameter(numSubSteps=0)
 
         half = params.arm_length * 0.35
@@ -144,7 +146,7 @@ class PybulletRaceEnv(DroneRacingEnv):
         self._reset_pose = client.resetBasePositionAndOrientation
         self._reset_velocity = client.resetBaseVelocity
 
-        self.dynamics = self.drone_dynamics()
+        self.dynamics = spec.drone_dynamics()
         # Engine-side state, refreshed by ``_read`` (world frame, scalar-last quaternion).
         self._pos = np.zeros((n, 3))
         self._quat_xyzw = np.zeros((n, 4))
@@ -167,28 +169,28 @@ class PybulletRaceEnv(DroneRacingEnv):
         self._omega_world[:] = [w for _, w in velocities]
         self._fresh = True
 
-    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+    def reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         env_ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
         quat_wxyz = state.quaternion / np.linalg.norm(state.quaternion, axis=1, keepdims=True)
         quat = quat_wxyz_to_xyzw(quat_wxyz)
         omega_world = body_to_world(quat_to_rotmat(quat_wxyz), state.angular_velocity)
-        batch = self.drone_batch
+        batch, randomized = self.spec.drone_batch, self.spec.randomized
         for row, i in enumerate(env_ids):
             body = self._bodies[i]
-            if self.randomized:  # this episode's drone
+            if randomized:  # this episode's drone
                 self._client.changeDynamics(body, -1, mass=float(batch.mass[i, 0]),
                                             localInertiaDiagonal=batch.inertia[i].tolist())
             self._reset_pose(body, state.position[row].tolist(), quat[row].tolist())
             self._reset_velocity(body, state.velocity[row].tolist(), omega_world[row].tolist())
-        self.dynamics.reset(env_ids, state.angular_velocity, refresh=self.randomized)
+        self.dynamics.reset(env_ids, state.angular_velocity, refresh=randomized)
         self._fresh = False
 
-    def physics_step(self, command: np.ndarray) -> None:
+    def step(self, command: np.ndarray) -> None:
         bodies, world = self._bodies, pybullet.WORLD_FRAME
         apply_force, apply_torque = self._apply_force, self._apply_torque
         dynamics = self.dynamics
         dynamics.begin_period()
-        for _ in range(self.substeps):
+        for _ in range(self.spec.substeps):
             self._read()
             rotmat = quat_to_rotmat(quat_xyzw_to_wxyz(self._quat_xyzw))
             omega_body = world_to_body(rotmat, self._omega_world)
@@ -202,7 +204,7 @@ class PybulletRaceEnv(DroneRacingEnv):
             self._step_simulation()
             self._fresh = False
 
-    def physics_state(self) -> DroneState:
+    def state(self) -> DroneState:
         self._read()
         quat = quat_xyzw_to_wxyz(self._quat_xyzw)
         quat /= np.linalg.norm(quat, axis=1, keepdims=True)
@@ -214,7 +216,7 @@ class PybulletRaceEnv(DroneRacingEnv):
             specific_force=self.dynamics.mean_specific_force(),
         )
 
-    def physics_close(self) -> None:
+    def close(self) -> None:
         client = getattr(self, "_client", None)
         if client is not None:
             self._client = None
@@ -222,3 +224,10 @@ class PybulletRaceEnv(DroneRacingEnv):
                 client.disconnect()
             except pybullet.error:
                 pass
+
+
+class PybulletRaceEnv(DroneRacingEnv):
+    """``DroneRacingEnv`` flying ``PybulletPhysics`` (what ``make_env(backend="pybullet")``
+    builds), for code that names the env class."""
+
+    physics_class = PybulletPhysics

@@ -23,13 +23,13 @@ def main() -> None:
     import test_parity as cases
 
     from icarus import registry
-    from icarus.backends.pybullet import PybulletRaceEnv
+    from icarus.backends.pybullet import PybulletPhysics
     from icarus.parity import compare_backends
 
-    rows = [("racer", "none", PybulletRaceEnv, None)]
+    rows = [("racer", "none", PybulletPhysics, None)]
     rows += [("racer", name, cls, None) for name, cls in cases.INJECTED_BUGS.items()]
     full = cases._full_drone()
-    rows.append(("every effect on", "none", PybulletRaceEnv, full))
+    rows.append(("every effect on", "none", PybulletPhysics, full))
     rows += [("every effect on", name, cls, full) for name, cls in
              cases.INJECTED_MODEL_BUGS.items()]
     print("| drone | injected bug | position by 1 s | position by 2 s | attitude by 2 s "
@@ -45,9 +45,9 @@ def main() -> None:
               f"{100 * two['position_m']:.3g} cm | {1000 * two['attitude_rad']:.3g} mrad | "
               f"{'yes' if ok else 'no'} |")
 
-    from icarus.backends.mujoco import MujocoRaceEnv
+    from icarus.backends.mujoco import MujocoPhysics
 
-    class MujocoRK4(MujocoRaceEnv):
+    class MujocoRK4(MujocoPhysics):
         integrator = "RK4"
 
     registry.register_backend("mujoco-rk4", MujocoRK4)

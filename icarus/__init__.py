@@ -43,10 +43,10 @@ def make_env(
     fields set everything else, for example ``drone="crazyflie"``,
     ``random_start_gate=True`` or ``physics_hz=240, control_hz=30``.
     """
-    from .registry import get_backend
+    from .registry import build_env, get_backend
 
-    cls = get_backend(backend)
-    return cls(track=track, num_envs=num_envs, seed=seed, config=config, **overrides)
+    return build_env(get_backend(backend), track=track, num_envs=num_envs, seed=seed,
+                     config=config, **overrides)
 
 
 def _make_vec(num_envs: int = 1, **kwargs: Any) -> DroneRacingEnv:

@@ -1,18 +1,18 @@
 """``DroneRacingEnv``: the abstract, batched racing environment.
 
 One instance flies ``num_envs`` independent drones; every array has the env
-index first. The base class owns the race (track, gates, observation,
-reward, termination, resets) by composing the pure functions of
-``race``, ``observation`` and ``reward``; a backend subclass owns only
-physics, through four hooks:
+index first. The env owns the race (track, gates, observation, reward,
+termination, resets) by composing the pure functions of ``race``,
+``observation``, ``reward`` and the observer of its config
+(``icarus.observers``); a physics component owns only the drones' motion
+(``icarus.physics``: ``Physics`` built from a ``PhysicsSpec``, with ``reset``,
+``step``, ``state`` and ``close``). ``make_env(backend=NAME)`` builds the env
+around the physics class registered as NAME.
 
-- ``physics_init()``: build the engine model for ``num_envs`` drones;
-- ``physics_reset(env_ids, state)``: put the drones ``env_ids`` in ``state``;
-- ``physics_step(command)``: advance every drone one control period under
-  the (N, 4) CTBR command (mass-normalized thrust m/s^2, body rates rad/s);
-- ``physics_state()``: the current ``DroneState`` of all drones.
-
-Optional: ``physics_close()``, ``render()``.
+The older form of a backend, a subclass overriding the four hooks
+``physics_init``, ``physics_reset``, ``physics_step`` and ``physics_state``
+(optional ``physics_close``), still works; by default those hooks build and
+call the component.
 
 Vector semantics: ``autoreset_mode`` is ``SAME_STEP``. When an env
 terminates or truncates, ``step`` returns the first observation of its next
@@ -25,7 +25,6 @@ contract, which the adapter in ``icarus.policies.sb3.vecenv`` relies on.
 from __future__ import annotations
 
 import math
-from abc import abstractmethod
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -45,6 +44,7 @@ from .observation import (
     layout_of,
 )
 from .observers import Readings, StateObserver, make_observer
+from .physics import PhysicsSpec
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events
 from .reward import RewardShaper, progress_potential
 from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
@@ -55,7 +55,10 @@ _CRASH_CAUSE_NAMES = np.array(CRASH_CAUSES, dtype=object)
 
 
 class DroneRacingEnv(VectorEnv):
-    """Abstract batched racing env; subclasses implement the four physics hooks."""
+    """The batched racing env: the race, composed around a physics component
+    (``icarus.physics``: ``physics=`` a ``Physics`` class, as ``make_env`` passes the
+    registered backend). A subclass that overrides the four ``physics_*`` hooks instead
+    is the older form of a backend and still works."""
 
     metadata: ClassVar[dict[str, Any]] = {
         "autoreset_mode": AutoresetMode.SAME_STEP,
@@ -74,6 +77,9 @@ class DroneRacingEnv(VectorEnv):
     #: ``physics_step`` then advances it ``native_steps()`` steps per control period, which
     #: keeps simulated time on the control clock even when the rate does not divide it.
     native_hz: ClassVar[float | None] = None
+    #: The physics component a subclass flies by default (None: given to ``__init__``, or
+    #: the subclass overrides the ``physics_*`` hooks itself).
+    physics_class: ClassVar[type | None] = None
 
     def __init__(
         self,
@@ -81,10 +87,17 @@ class DroneRacingEnv(VectorEnv):
         num_envs: int = 1,
         seed: int | None = None,
         config: EnvConfig | dict | None = None,
+        physics: type | None = None,
         **overrides: Any,
     ):
         if not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise IcarusUserError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self._physics_class = physics or type(self).physics_class
+        self.physics = None
+        if self._physics_class is not None:  # what the tools read of a backend, from it
+            for name in ("backend_name", "options_model", "default_drone", "known_deviations",
+                         "native_hz"):
+                setattr(self, name, getattr(self._physics_class, name, getattr(self, name)))
         self.config = EnvConfig.build(config, **overrides)
         self.drone: DroneParams = resolve_drone(self.config.drone)
         self.num_envs = int(num_envs)
@@ -140,39 +153,43 @@ class DroneRacingEnv(VectorEnv):
                                                          first.gates[0] if first else None)
         self.physics_init()
 
-    # --- the backend contract ---------------------------------------------------------
+    # --- the physics component (and the hooks of the older subclass form) --------------
 
-    @abstractmethod
+    def physics_spec(self) -> PhysicsSpec:
+        """What the physics component is built from: nothing else of the env reaches it."""
+        max_latency = (self.config.randomize.max_latency(self.drone) if self.randomized
+                       else 0.0)
+        return PhysicsSpec(
+            num_envs=self.num_envs, drone=self.drone, drone_batch=self.drone_batch,
+            physics_hz=self.config.physics_hz, control_hz=self.config.control_hz,
+            options=self.backend_options, rng=self.backend_rng, seed=self.backend_seed,
+            randomized=self.randomized, max_latency=max_latency)
+
     def physics_init(self) -> None:
-        """Build the engine model for ``self.num_envs`` drones of ``self.drone``.
+        """Build the physics component for ``self.num_envs`` drones of ``self.drone``."""
+        if self._physics_class is None:
+            raise TypeError(
+                f"{type(self).__name__} has no physics: pass physics=<a Physics class> "
+                "(icarus.physics), build it with icarus.make_env(backend=NAME), or "
+                "override the physics_* hooks")
+        self.physics = self._physics_class(self.physics_spec())
 
-        Called once at the end of ``__init__``; ``self.physics_dt`` and
-        ``self.substeps`` give the timing.
-        """
-
-    @abstractmethod
     def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
-        """Set drones ``env_ids`` (int array) to ``state`` (rows in the same order).
+        """Set drones ``env_ids`` (int array) to ``state`` (rows in the same order)."""
+        self.physics.reset(env_ids, state)
 
-        Other drones must be left exactly as they are.
-        """
-
-    @abstractmethod
     def physics_step(self, command: np.ndarray) -> None:
-        """Advance all drones by one control period (``self.substeps`` physics steps).
+        """Advance all drones one control period under the (N, 4) CTBR command."""
+        self.physics.step(command)
 
-        ``command`` is (N, 4): mass-normalized collective thrust (m/s^2, along
-        body +z) and body rates (rad/s, FLU). Engine backends run the shared drone
-        model ``icarus.dynamics.DroneDynamics`` at every substep and report its mean
-        specific force in ``DroneState.specific_force``.
-        """
-
-    @abstractmethod
     def physics_state(self) -> DroneState:
         """The current state of all drones (float64; quaternion scalar-first)."""
+        return self.physics.state()
 
     def physics_close(self) -> None:
-        """Release engine resources (optional)."""
+        """Release engine resources."""
+        if self.physics is not None:
+            self.physics.close()
 
     def native_steps(self) -> int:
         """How many of the simulator's own steps (``native_hz``) this control period takes:
@@ -373,6 +390,8 @@ class DroneRacingEnv(VectorEnv):
         #: ``backend_seed`` is an int drawn from it), re-seeded with every ``reset(seed=)``.
         self.backend_rng = np.random.default_rng(backend)
         self.backend_seed = int(self.backend_rng.integers(2**31 - 1))
+        if getattr(self, "physics", None) is not None:  # a component reads spec.rng
+            self.physics.spec.rng, self.physics.spec.seed = self.backend_rng, self.backend_seed
 
     def _validate_backend_options(self) -> BaseModel | None:
         given = self.config.backend_options

@@ -10,7 +10,7 @@ this repository.
 from __future__ import annotations
 
 from importlib import metadata
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .errors import IcarusUserError, did_you_mean
 
@@ -44,9 +44,11 @@ def register_backend(name: str, cls: type) -> None:
     _extra_backends[name] = cls
 
 
-def get_backend(name: str) -> type[DroneRacingEnv]:
-    """The backend class registered as ``name``."""
+def get_backend(name: str) -> type:
+    """The backend class registered as ``name``: a physics component
+    (``icarus.physics.Physics``), or a ``DroneRacingEnv`` subclass (the older form)."""
     from .env import DroneRacingEnv
+    from .physics import is_physics_class
 
     if name in _extra_backends:
         cls = _extra_backends[name]
@@ -62,8 +64,19 @@ def get_backend(name: str) -> type[DroneRacingEnv]:
                 f"imported ({type(exc).__name__}: {exc}); install its package (and its "
                 "dependencies) or fix the entry point; --debug shows the traceback"
             ) from exc
-    if not (isinstance(cls, type) and issubclass(cls, DroneRacingEnv)):
+    if not (isinstance(cls, type) and (issubclass(cls, DroneRacingEnv)
+                                       or is_physics_class(cls))):
         raise IcarusUserError(
-            f"backend {name!r} resolves to {cls!r}, which is not a DroneRacingEnv subclass"
+            f"backend {name!r} resolves to {cls!r}, which is neither a physics component "
+            "(an icarus.physics.Physics subclass) nor a DroneRacingEnv subclass"
         )
     return cls
+
+
+def build_env(backend_cls: type, **kwargs: Any) -> DroneRacingEnv:
+    """An env flying ``backend_cls`` (either form ``get_backend`` returns)."""
+    from .env import DroneRacingEnv
+
+    if issubclass(backend_cls, DroneRacingEnv):
+        return backend_cls(**kwargs)
+    return DroneRacingEnv(physics=backend_cls, **kwargs)

@@ -21,7 +21,7 @@ def icarus_cli(*args: str) -> subprocess.CompletedProcess:
 def test_backends_lists_mujoco():
     result = runner.invoke(app, ["backends", "--json"])
     assert result.exit_code == 0
-    assert json.loads(result.stdout)["mujoco"] == "icarus.backends.mujoco:MujocoRaceEnv"
+    assert json.loads(result.stdout)["mujoco"] == "icarus.backends.mujoco:MujocoPhysics"
 
 
 def test_tracks_list_and_show():
@@ -134,12 +134,12 @@ def test_check_backend_exits_non_zero_on_a_failure(tmp_path, monkeypatch):
     """A backend whose hover drifts fails the hover check, and the real CLI exits 1."""
     plugin = tmp_path / "sinking_backend.py"
     plugin.write_text(
-        "from icarus.backends.mujoco import MujocoRaceEnv\n"
-        "class Sinking(MujocoRaceEnv):\n"
-        "    def physics_step(self, command):\n"
+        "from icarus.backends.mujoco import MujocoPhysics\n"
+        "class Sinking(MujocoPhysics):\n"
+        "    def step(self, command):\n"
         "        command = command.copy()\n"
         "        command[:, 0] *= 0.9\n"
-        "        super().physics_step(command)\n"
+        "        super().step(command)\n"
     )
     dist = tmp_path / "sinking-0.0.dist-info"
     dist.mkdir()

@@ -54,21 +54,21 @@ def test_backend_conforms_with_every_effect_on(backend, check, full_drone_file) 
 
 def test_a_wrong_drone_file_fails_with_the_measured_figure(monkeypatch, full_drone_file):
     from icarus import registry
-    from icarus.backends.mujoco import MujocoRaceEnv
+    from icarus.backends.mujoco import MujocoPhysics
     from icarus.drone import resolve_drone
 
-    class NoIdleMujoco(MujocoRaceEnv):
+    class NoIdleMujoco(MujocoPhysics):
         """Its motors stop at zero command: the file's idle thrust is wrong for it."""
 
-        def physics_init(self) -> None:
-            super().physics_init()
+        def __init__(self, spec) -> None:
+            super().__init__(spec)
             self.dynamics.batch.idle_motor_thrust[:] = 0.0
 
-    class SlowLoopMujoco(MujocoRaceEnv):
+    class SlowLoopMujoco(MujocoPhysics):
         """Its rate loop is half as fast as the file says."""
 
-        def physics_init(self) -> None:
-            super().physics_init()
+        def __init__(self, spec) -> None:
+            super().__init__(spec)
             self.dynamics.batch.rate_p[:] *= 0.5
 
     monkeypatch.setitem(registry._extra_backends, "no-idle", NoIdleMujoco)

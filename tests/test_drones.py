@@ -90,7 +90,7 @@ def test_make_env_takes_a_name_a_path_or_params(tmp_path):
         env = icarus.make_env("mujoco", "straight-3", drone=spec)
         expected = PRESETS["crazyflie"] if spec == "crazyflie" else heavy
         assert env.drone == expected
-        assert env.model.body_mass[1] == pytest.approx(expected.mass)  # the engine's body
+        assert env.physics.model.body_mass[1] == pytest.approx(expected.mass)  # the engine's body
         env.close()
 
 

@@ -7,8 +7,9 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import icarus
-from icarus.backends.mujoco import MujocoRaceEnv
-from icarus.backends.pybullet import PybulletRaceEnv
+from icarus.backends.mujoco import MujocoPhysics
+from icarus.backends.pybullet import PybulletPhysics
+from icarus.env import DroneRacingEnv
 from icarus.errors import IcarusUserError
 from icarus.policies.scripted import ScriptedPilot
 
@@ -122,23 +123,20 @@ def test_physics_rates_are_configurable_and_checked():
         icarus.make_env("mujoco", episode_tme=3.0)
 
 
-class PoisonedEnv(MujocoRaceEnv):
+class PoisonedPhysics(MujocoPhysics):
     """Reports a NaN state for env 1 after a few steps: a physics blow-up."""
 
     steps_taken = 0
 
-    def physics_step(self, command):
-        super().physics_step(command)
+    def step(self, command):
+        super().step(command)
         self.steps_taken += 1
         if self.steps_taken == 5:
             self._qvel[1, 0] = np.nan  # the engine blows up for drone 1
 
-    def physics_reset(self, env_ids, state):
-        super().physics_reset(env_ids, state)
-
 
 def test_non_finite_state_ends_that_episode_cleanly():
-    env = PoisonedEnv(track="straight-3", num_envs=3, seed=0)
+    env = DroneRacingEnv(track="straight-3", num_envs=3, seed=0, physics=PoisonedPhysics)
     env.reset()
     for _ in range(5):
         obs, reward, term, trunc, info = env.step(hover_actions(env))
@@ -200,39 +198,39 @@ def test_lap_time_only_for_a_whole_course():
     assert np.isnan(info["lap_time"][~whole]).all()
 
 
-class BlowUpMidStep(MujocoRaceEnv):
+class BlowUpMidStep(MujocoPhysics):
     """Drone 1's velocity turns NaN in the middle of a control period, once."""
 
     blown = False
 
-    def physics_step(self, command):
+    def step(self, command):
         if not self.blown:
             self.blown = True
             self._qvel[1, 3] = np.nan  # the next mj_step integrates a NaN for drone 1 only
-        super().physics_step(command)
+        super().step(command)
 
 
-class BlowUpMidStepPybullet(PybulletRaceEnv):
+class BlowUpMidStepPybullet(PybulletPhysics):
     """The same on PyBullet: drone 1's angular velocity is NaN when the period starts."""
 
     blown = False
 
-    def physics_step(self, command):
+    def step(self, command):
         if not self.blown:
             self.blown = True
             self._reset_velocity(self._bodies[1], [0.0, 0.0, 0.0], [float("nan"), 0.0, 0.0])
             self._fresh = False
-        super().physics_step(command)
+        super().step(command)
 
 
-@pytest.mark.parametrize("broken, healthy", [(BlowUpMidStep, MujocoRaceEnv),
-                                             (BlowUpMidStepPybullet, PybulletRaceEnv)])
+@pytest.mark.parametrize("broken, healthy", [(BlowUpMidStep, MujocoPhysics),
+                                             (BlowUpMidStepPybullet, PybulletPhysics)])
 def test_a_blow_up_stays_in_its_own_env(tmp_path, monkeypatch, broken, healthy):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its NaN warning to MUJOCO_LOG.TXT in the cwd
-    env = broken(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
-                 start_yaw_noise=0.0)
-    reference = healthy(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
-                        start_yaw_noise=0.0)
+    env = DroneRacingEnv(track="straight-3", num_envs=3, seed=0, start_position_noise=0.0,
+                         start_yaw_noise=0.0, physics=broken)
+    reference = DroneRacingEnv(track="straight-3", num_envs=3, seed=0,
+                               start_position_noise=0.0, start_yaw_noise=0.0, physics=healthy)
     obs, _ = env.reset()
     ref, _ = reference.reset()
     obs, _, term, _, info = env.step(hover_actions(env))
@@ -262,7 +260,7 @@ def test_masked_reset_needs_a_full_reset_first():
         env.reset(options={"reset_mask": np.array([True, False])})
 
 
-class _OptionsBackend(MujocoRaceEnv):
+class _OptionsBackend(MujocoPhysics):
     """A backend with settings of its own."""
 
     backend_name = "with-options"
@@ -275,10 +273,12 @@ class _OptionsBackend(MujocoRaceEnv):
 
 
 def test_backend_options_are_validated_by_the_backend():
-    env = _OptionsBackend(track="straight-3", backend_options={"port": 14560})
+    env = DroneRacingEnv(track="straight-3", backend_options={"port": 14560},
+                         physics=_OptionsBackend)
     assert env.backend_options.port == 14560
     with pytest.raises(IcarusUserError, match=r"backend_options: invalid: port"):
-        _OptionsBackend(track="straight-3", backend_options={"port": 0})
+        DroneRacingEnv(track="straight-3", backend_options={"port": 0},
+                       physics=_OptionsBackend)
     with pytest.raises(IcarusUserError, match="takes no backend_options"):
         icarus.make_env("mujoco", backend_options={"port": 1})
 
@@ -296,8 +296,8 @@ def test_a_simulators_own_rate_is_kept_on_the_control_clock(native_hz, control_h
     the simulator never drifts a whole step from the control clock."""
     env = icarus.make_env("mujoco", "straight-3", num_envs=1, control_hz=control_hz,
                           physics_hz=control_hz * 10)
-    env.native_hz = native_hz
-    counts = np.array([env.native_steps() for _ in range(3 * control_hz)])
+    env.physics.native_hz = native_hz
+    counts = np.array([env.physics.native_steps() for _ in range(3 * control_hz)])
     assert counts.sum() == 3 * native_hz
     assert set(counts) <= {native_hz // control_hz, -(-native_hz // control_hz)}
     elapsed = np.cumsum(counts) / native_hz

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from icarus import registry
-from icarus.backends.pybullet import PybulletRaceEnv
+from icarus.backends.pybullet import PybulletPhysics
 from icarus.errors import IcarusUserError
 from icarus.parity import (
     ATTITUDE_TOLERANCE,
@@ -54,23 +54,23 @@ def test_same_backend_twice_is_exact() -> None:
                               "rate_radps": 0.0}
 
 
-class _DampedPybullet(PybulletRaceEnv):
+class _DampedPybullet(PybulletPhysics):
     """The classic mistake: PyBullet's default damping (0.04) left on."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
         for body in self._bodies:
             self._client.changeDynamics(body, -1, linearDamping=0.04, angularDamping=0.04)
 
 
-class _BoxInertiaPybullet(PybulletRaceEnv):
+class _BoxInertiaPybullet(PybulletPhysics):
     """The other classic: the inertia PyBullet derives from the collision box."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
-        half = self.drone.arm_length * 0.35
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
+        half = self.spec.drone.arm_length * 0.35
         ex, ey, ez = 2 * half, half, 0.4 * half
-        m = self.drone.mass
+        m = self.spec.drone.mass
         box = [m / 12 * (ey**2 + ez**2), m / 12 * (ex**2 + ez**2), m / 12 * (ex**2 + ey**2)]
         for body in self._bodies:
             self._client.changeDynamics(body, -1, localInertiaDiagonal=box)
@@ -83,20 +83,20 @@ def _wrap_dynamics_step(env, wrap) -> None:
                                                                 omega)
 
 
-class _WorldRatePybullet(PybulletRaceEnv):
+class _WorldRatePybullet(PybulletPhysics):
     """The rate loop fed the world-frame angular velocity (PyBullet reports it so)."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
         _wrap_dynamics_step(self, lambda step, c, r, v, w: step(
             c, r, v, np.einsum("nij,nj->ni", r, w)))
 
 
-class _UnrotatedTorquePybullet(PybulletRaceEnv):
+class _UnrotatedTorquePybullet(PybulletPhysics):
     """The body torque applied as if it were a world torque."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
 
         def wrap(step, c, r, v, w):
             force, torque_world = step(c, r, v, w)
@@ -105,15 +105,15 @@ class _UnrotatedTorquePybullet(PybulletRaceEnv):
         _wrap_dynamics_step(self, wrap)
 
 
-class _HeavyPybullet(PybulletRaceEnv):
+class _HeavyPybullet(PybulletPhysics):
     """The body 5 % heavier than the drone the controller assumes."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
         for body in self._bodies:
             # (PyBullet re-derives the inertia from the shape when only the mass is given)
-            self._client.changeDynamics(body, -1, mass=1.05 * self.drone.mass,
-                                        localInertiaDiagonal=list(self.drone.inertia))
+            self._client.changeDynamics(body, -1, mass=1.05 * self.spec.drone.mass,
+                                        localInertiaDiagonal=list(self.spec.drone.inertia))
 
 
 #: Engine-side modelling mistakes the parity tolerance must catch (docs/results.md,
@@ -167,11 +167,11 @@ def test_parity_holds_with_every_effect_on() -> None:
     assert np.linalg.norm(a.velocity, axis=1).max() > 2.0  # fast enough for drag to matter
 
 
-class _WorldDragPybullet(PybulletRaceEnv):
+class _WorldDragPybullet(PybulletPhysics):
     """Injected bug: the drag computed from the world-frame velocity, applied in the world."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
         dynamics = self.dynamics
         original = dynamics.step
 
@@ -189,11 +189,11 @@ class _WorldDragPybullet(PybulletRaceEnv):
         dynamics.step = step
 
 
-class _DoubleLatencyPybullet(PybulletRaceEnv):
+class _DoubleLatencyPybullet(PybulletPhysics):
     """Injected bug: the command delayed twice (once by the backend, once by the model)."""
 
-    def physics_init(self) -> None:
-        super().physics_init()
+    def __init__(self, spec) -> None:
+        super().__init__(spec)
         from icarus.dynamics.latency import CommandQueue
 
         queue = self.dynamics.queue

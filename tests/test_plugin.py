@@ -1,7 +1,7 @@
 """An out-of-tree backend package is found through its entry point, untouched here.
 
 ``tests/plugin_backend`` is a separate distribution (its own pyproject.toml)
-declaring ``toy = "icarus_toy_backend:ToyRaceEnv"`` in the ``icarus.backends``
+declaring ``toy = "icarus_toy_backend:ToyPhysics"`` in the ``icarus.backends``
 group. The fast tests make it visible the way an installed package is:
 a ``.dist-info`` directory with its ``entry_points.txt`` (generated from that
 pyproject.toml) on ``sys.path``, which is where ``importlib.metadata``
@@ -86,7 +86,7 @@ def test_cli_lists_and_flies_the_plugin(toy_site: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     listing = runner.invoke(app, ["backends", "--json"])
     assert listing.exit_code == 0, listing.output
-    assert json.loads(listing.output)["toy"] == "icarus_toy_backend:ToyRaceEnv"
+    assert json.loads(listing.output)["toy"] == "icarus_toy_backend:ToyPhysics"
 
     report_path = tmp_path / "toy.json"
     result = runner.invoke(app, ["eval", "--policy", "scripted", "--backend", "toy",
@@ -103,7 +103,7 @@ def test_plugin_in_a_fresh_process(toy_site: Path) -> None:
     cmd = [sys.executable, "-m", "icarus.cli", "backends", "--json"]
     out = subprocess.run(cmd, env=_plugin_env(toy_site), capture_output=True, text=True,
                          timeout=120, check=True)
-    assert json.loads(out.stdout)["toy"] == "icarus_toy_backend:ToyRaceEnv"
+    assert json.loads(out.stdout)["toy"] == "icarus_toy_backend:ToyPhysics"
 
 
 @pytest.mark.slow

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 import icarus
-from icarus.backends.pybullet import PybulletRaceEnv
+from icarus.backends.pybullet import PybulletPhysics
 from icarus.state import DroneState, euler_to_quat
 
 
-def _env(num_envs: int = 2, **overrides) -> PybulletRaceEnv:
+def _env(num_envs: int = 2, **overrides):
     env = icarus.make_env("pybullet", "straight-3", num_envs=num_envs, seed=0, **overrides)
-    assert isinstance(env, PybulletRaceEnv)
+    assert isinstance(env.physics, PybulletPhysics)
     return env
 
 
@@ -22,10 +22,10 @@ def _state(num: int) -> DroneState:
 
 def test_bodies_carry_the_preset_mass_and_inertia() -> None:
     env = _env(drone="crazyflie")
-    info = env._client.getDynamicsInfo(env._bodies[1], -1)
+    info = env.physics._client.getDynamicsInfo(env.physics._bodies[1], -1)
     assert info[0] == pytest.approx(env.drone.mass)
     np.testing.assert_allclose(info[2], env.drone.inertia)
-    assert env._client.getNumBodies() == 2
+    assert env.physics._client.getNumBodies() == 2
     env.close()
 
 
@@ -67,7 +67,7 @@ def test_drones_pass_through_each_other() -> None:
 
 def test_each_instance_has_its_own_client() -> None:
     a, b = _env(num_envs=1), _env(num_envs=1)
-    assert a._client._client != b._client._client
+    assert a.physics._client._client != b.physics._client._client
     for env in (a, b):
         env.physics_reset(np.array([0]), _state(1))
     a.physics_step(np.array([[0.0, 0.0, 0.0, 0.0]]))  # a falls, b does not move

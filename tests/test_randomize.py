@@ -92,8 +92,9 @@ def test_engines_fly_the_drawn_drone(backend):
     measured = 2 * (env.physics_state().position[:, 2] - z0) / t**2
     np.testing.assert_allclose(measured, expected, rtol=0.02, atol=0.01)
     if backend == "mujoco":
-        np.testing.assert_allclose(env.model.body_mass[1:], env.drone_batch.mass[:, 0])
-        np.testing.assert_allclose(env.model.dof_M0.reshape(8, 6)[:, 3:], env.drone_batch.inertia)
+        np.testing.assert_allclose(env.physics.model.body_mass[1:], env.drone_batch.mass[:, 0])
+        np.testing.assert_allclose(env.physics.model.dof_M0.reshape(8, 6)[:, 3:],
+                                   env.drone_batch.inertia)
     env.close()
 
 
@@ -107,8 +108,8 @@ def test_drawn_latency_delays_each_drone_by_its_own_draw():
     env = _env(randomize={"command_latency": [0.0, 0.02], "thrust_latency": [0.0, 0.03]},
                num_envs=16)
     env.reset(seed=2)
-    for field, delays in (("rate_latency", env.dynamics.queue.rate_delay),
-                          ("thrust_latency", env.dynamics.queue.thrust_delay)):
+    for field, delays in (("rate_latency", env.physics.dynamics.queue.rate_delay),
+                          ("thrust_latency", env.physics.dynamics.queue.thrust_delay)):
         drawn = np.floor(getattr(env.drone_batch, field)[:, 0] / env.physics_dt + 0.5 + 1e-9)
         np.testing.assert_array_equal(delays, drawn.astype(int))
         assert len(set(drawn)) > 3

@@ -42,10 +42,10 @@ from typing import ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from icarus.env import DroneRacingEnv
+from icarus.physics import Physics, PhysicsSpec
 from icarus.state import GRAVITY, DroneState, quat_to_rotmat
 
-__all__ = ["CrazyflowRaceEnv"]
+__all__ = ["CrazyflowPhysics"]
 
 
 class CrazyflowOptions(BaseModel):
@@ -82,14 +82,16 @@ def _quiet_in_tmp():
 DRONE_FILE = Path(__file__).with_name("cf21B_500.toml")
 
 
-class CrazyflowRaceEnv(DroneRacingEnv):
-    """``DroneRacingEnv`` on crazyflow: one crazyflow world per ICARUS env, one drone each."""
+class CrazyflowPhysics(Physics):
+    """crazyflow as ICARUS physics: one crazyflow world per ICARUS env, one drone each."""
 
     backend_name = "crazyflow"
     options_model: ClassVar[type[BaseModel]] = CrazyflowOptions
     #: The drone file that describes crazyflow's cf21B_500 (fitted with ``icarus sysid``).
     default_drone: ClassVar[str | None] = str(DRONE_FILE)
-    def physics_init(self) -> None:
+    def __init__(self, spec: PhysicsSpec) -> None:
+        super().__init__(spec)
+        self.num_envs, physics_hz = spec.num_envs, spec.physics_hz
         os.environ.setdefault("JAX_PLATFORMS", "cpu")
         with _quiet_in_tmp():
             # crazyflow first: it sets SCIPY_ARRAY_API before anything imports scipy
@@ -98,12 +100,12 @@ class CrazyflowRaceEnv(DroneRacingEnv):
             from crazyflow.control.transform import motor_force2rotor_vel
             from crazyflow.utils import leaf_replace
 
-            rate_hz = 500 if self.config.physics_hz % 500 == 0 else self.config.physics_hz
+            rate_hz = 500 if physics_hz % 500 == 0 else physics_hz
             self.sim = Sim(n_worlds=self.num_envs, n_drones=1, control="body_rate",
-                           drone=self.backend_options.drone, freq=self.config.physics_hz,
+                           drone=spec.options.drone, freq=physics_hz,
                            body_rate_freq=rate_hz, force_torque_freq=rate_hz,
                            state_freq=min(100, rate_hz), attitude_freq=rate_hz,
-                           rng_key=self.backend_seed)
+                           rng_key=spec.seed)
             controls = self.sim.data.controls
             params = dict(controls.body_rate.params)
             params["kR"] = jnp.zeros_like(jnp.asarray(params["kR"]))
@@ -121,7 +123,7 @@ class CrazyflowRaceEnv(DroneRacingEnv):
         self._hover_rpm = np.asarray(hover, dtype=np.float64).reshape(-1)[-4:]
         self._specific_force = np.tile([0.0, 0.0, GRAVITY], (self.num_envs, 1))
 
-    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+    def reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         jnp, n = self._jnp, self.num_envs
         env_ids = np.asarray(env_ids, dtype=np.int64).reshape(-1)
         self._specific_force[env_ids] = np.einsum(
@@ -143,7 +145,7 @@ class CrazyflowRaceEnv(DroneRacingEnv):
             rotor_vel=full(np.tile(self._hover_rpm, (env_ids.size, 1)), 4))
         self.sim.data = self.sim.data.replace(states=states)
 
-    def physics_step(self, command: np.ndarray) -> None:
+    def step(self, command: np.ndarray) -> None:
         cmd = np.empty((self.num_envs, 1, 4), dtype=np.float32)
         cmd[:, 0, :3] = command[:, 1:]
         cmd[:, 0, 3] = command[:, 0] * self.sim_mass
@@ -153,17 +155,17 @@ class CrazyflowRaceEnv(DroneRacingEnv):
         total = np.zeros((self.num_envs, 3))
         s = self.sim.data.states
         velocity, quat = np.asarray(s.vel, np.float64)[:, 0], np.asarray(s.quat, np.float64)[:, 0]
-        for _ in range(self.substeps):
+        for _ in range(self.spec.substeps):
             self.sim.step(1)
             s = self.sim.data.states
             new_velocity = np.asarray(s.vel, np.float64)[:, 0]
-            accel = (new_velocity - velocity) * self.config.physics_hz
+            accel = (new_velocity - velocity) * self.spec.physics_hz
             accel[:, 2] += GRAVITY
             total += np.einsum("nji,nj->ni", quat_to_rotmat(quat[:, [3, 0, 1, 2]]), accel)
             velocity, quat = new_velocity, np.asarray(s.quat, np.float64)[:, 0]
-        self._specific_force = total / self.substeps
+        self._specific_force = total / self.spec.substeps
 
-    def physics_state(self) -> DroneState:
+    def state(self) -> DroneState:
         s = self.sim.data.states
         quat = np.asarray(s.quat, dtype=np.float64)[:, 0][:, [3, 0, 1, 2]]
         quat /= np.linalg.norm(quat, axis=1, keepdims=True)

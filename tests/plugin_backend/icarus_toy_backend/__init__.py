@@ -6,8 +6,9 @@ collective-thrust + body-rates command and closes the rate loop internally
 (a first-order response with the drone's rate-loop time constant). Its
 rigid-body model is exact for constant thrust and rates over a step.
 
-``ToyRaceEnv`` is the adapter: the four hooks of ``DroneRacingEnv``, each a
-few lines that translate between ICARUS's contract and the simulator's API.
+``ToyPhysics`` is the adapter: a physics component (``icarus.physics.Physics``) whose
+``reset``, ``step`` and ``state`` are each a few lines that translate between ICARUS's
+contract and the simulator's API; it reads nothing but its ``PhysicsSpec``.
 Because the simulator closes the rate loop, the adapter passes the command
 through and does not use the drone model of ``icarus.dynamics``.
 """
@@ -16,10 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from icarus.env import DroneRacingEnv
+from icarus.physics import Physics, PhysicsSpec
 from icarus.state import DroneState, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 
-__all__ = ["ToyRaceEnv", "ToySimulator"]
+__all__ = ["ToyPhysics", "ToySimulator"]
 
 
 def _quat_mul_xyzw(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -81,24 +82,25 @@ class ToySimulator:
         self.velocity += accel * self.dt
 
 
-class ToyRaceEnv(DroneRacingEnv):
-    """``DroneRacingEnv`` on ``ToySimulator``: the adapter a competition backend needs."""
+class ToyPhysics(Physics):
+    """``ToySimulator`` as ICARUS physics: the adapter a competition backend needs."""
 
     backend_name = "toy"
 
-    def physics_init(self) -> None:
-        self.sim = ToySimulator(self.num_envs, self.physics_dt,
-                                1.0 / np.asarray(self.drone.rate_gain))
+    def __init__(self, spec: PhysicsSpec) -> None:
+        super().__init__(spec)
+        self.sim = ToySimulator(spec.num_envs, spec.physics_dt,
+                                1.0 / np.asarray(spec.drone.rate_gain))
 
-    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+    def reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         self.sim.set_state(env_ids, state.position, quat_wxyz_to_xyzw(state.quaternion),
                            state.velocity, state.angular_velocity)
 
-    def physics_step(self, command: np.ndarray) -> None:
-        for _ in range(self.substeps):  # the simulator's step is physics_dt
+    def step(self, command: np.ndarray) -> None:
+        for _ in range(self.spec.substeps):  # the simulator's step is physics_dt
             self.sim.step(command[:, 0], command[:, 1:])
 
-    def physics_state(self) -> DroneState:
+    def state(self) -> DroneState:
         return DroneState(
             position=self.sim.position.copy(),
             quaternion=quat_xyzw_to_wxyz(self.sim.orientation_xyzw),
