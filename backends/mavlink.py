@@ -36,13 +36,13 @@ from icarus.bridge.camera import FrameReceiver
 from icarus.bridge.camera_observer import StreamObserver
 from icarus.bridge.client import MavlinkOptions, PeerLink
 from icarus.bridge.link import parse_address
-from icarus.env import DroneRacingEnv
 from icarus.errors import IcarusUserError
+from icarus.physics import Physics, PhysicsSpec
 from icarus.state import DroneState
 
 
-class MavlinkRaceEnv(DroneRacingEnv):
-    """``DroneRacingEnv`` on a MAVLink simulator; one drone, the simulator's."""
+class MavlinkPhysics(Physics):
+    """A MAVLink simulator as ICARUS physics; one drone, the simulator's."""
 
     backend_name = "mavlink"
     options_model = MavlinkOptions
@@ -53,49 +53,52 @@ class MavlinkRaceEnv(DroneRacingEnv):
         "needs a simulator: tests/test_bridge_mavlink.py runs `icarus check-backend mavlink` "
         "against `icarus sim-server --lockstep`")
 
-    def physics_init(self) -> None:
-        if self.num_envs != 1:
+    def __init__(self, spec: PhysicsSpec) -> None:
+        super().__init__(spec)
+        if spec.num_envs != 1:
             raise IcarusUserError(
                 f"backend 'mavlink' flies the simulator's one drone, got num_envs="
-                f"{self.num_envs}; use num_envs=1 (one simulator per drone)")
+                f"{spec.num_envs}; use num_envs=1 (one simulator per drone)")
         self.link: PeerLink | None = None
-        self.link = PeerLink(self.backend_options, self.drone, self.config.control_hz,
-                             self.backend_seed)
+        self.link = PeerLink(spec.options, spec.drone, spec.control_hz, spec.seed)
         self._reset_count = 0
         self.stream: StreamObserver | None = None
-        if self.config.observation == "deployable":
+        if spec.config is not None and spec.config.observation == "deployable":
             self._open_camera()
 
     def _open_camera(self) -> None:
         """The deployable observation from the camera stream and the IMU (no pose)."""
-        link = self.link
-        first = next((t for t in self.env_tracks if t is not None), None)
+        link, spec = self.link, self.spec
+        first = spec.track
         try:
             receiver = FrameReceiver(
-                parse_address(self.backend_options.camera_listen, "camera_listen"),
-                self.config.camera, first.gates[0] if first is not None else None,
+                parse_address(spec.options.camera_listen, "camera_listen"),
+                spec.config.camera, first.gates[0] if first is not None else None,
                 peer_now=link.peer_now,
                 active_gate=lambda: 0 if link.race is None else link.race.active_gate_index)
         except IcarusUserError:
             link.close()
             raise
         link.pose_free = True
-        self.stream = StreamObserver(receiver.start(), link, self.max_steps)
-        self.observer = self.stream
+        self.stream = StreamObserver(receiver.start(), link, spec.max_steps)
 
-    def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
+    def observer(self) -> StreamObserver | None:
+        """Without pose, the camera stream's observer replaces the env's."""
+        return self.stream
+
+    def reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         self._reset_count += 1
-        seed = int(self.backend_rng.integers(2**31 - 1))
+        seed = int(self.spec.rng.integers(2**31 - 1))
         self.link.reset(state, seed)
 
-    def physics_step(self, command: np.ndarray) -> None:
+    def step(self, command: np.ndarray) -> None:
         self.link.step(command[0])
         if self.stream is not None and self.link.sent:
             self.stream.command_sent(self.link.sent[-1][0])
 
-    def physics_state(self) -> DroneState:
+    def state(self) -> DroneState:
         return self.link.state()
 
-    def physics_close(self) -> None:
+    def close(self) -> None:
         if getattr(self, "link", None) is not None:
             self.link.close()

@@ -163,7 +163,9 @@ class DroneRacingEnv(VectorEnv):
             num_envs=self.num_envs, drone=self.drone, drone_batch=self.drone_batch,
             physics_hz=self.config.physics_hz, control_hz=self.config.control_hz,
             options=self.backend_options, rng=self.backend_rng, seed=self.backend_seed,
-            randomized=self.randomized, max_latency=max_latency)
+            randomized=self.randomized, max_latency=max_latency, config=self.config,
+            track=next((t for t in self.env_tracks if t is not None), None),
+            max_steps=self.max_steps)
 
     def physics_init(self) -> None:
         """Build the physics component for ``self.num_envs`` drones of ``self.drone``."""
@@ -173,6 +175,9 @@ class DroneRacingEnv(VectorEnv):
                 "(icarus.physics), build it with icarus.make_env(backend=NAME), or "
                 "override the physics_* hooks")
         self.physics = self._physics_class(self.physics_spec())
+        own = self.physics.observer() if hasattr(self.physics, "observer") else None
+        if own is not None:  # the simulator's sensors give the observation
+            self.observer = own
 
     def physics_reset(self, env_ids: np.ndarray, state: DroneState) -> None:
         """Set drones ``env_ids`` (int array) to ``state`` (rows in the same order)."""

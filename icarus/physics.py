@@ -49,6 +49,9 @@ class PhysicsSpec:
     seed: int = 0  # an int drawn from ``rng``, for a simulator that takes a seed
     randomized: bool = False  # whether ``drone_batch`` changes per episode
     max_latency: float = 0.0  # s, the longest command latency a randomized drone may draw
+    config: Any = None  # the env's whole EnvConfig (read-only: observation, camera, ...)
+    track: Any = None  # the first track flown (a simulator that builds its course reads it)
+    max_steps: int = 0  # control steps per episode
 
     @property
     def physics_dt(self) -> float:
@@ -105,6 +108,12 @@ class Physics(ABC):
     @abstractmethod
     def state(self) -> DroneState:
         """The current state of all drones."""
+
+    def observer(self) -> Any:
+        """An observer that replaces the env's own (``icarus.observers.Observer``), for a
+        simulator whose sensors give the observation themselves (a camera stream); None:
+        the env observes the state this component reports."""
+        return None
 
     def close(self) -> None:  # noqa: B027  (optional: most engines hold nothing to free)
         """Release engine resources (optional)."""

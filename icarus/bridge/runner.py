@@ -155,7 +155,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
     options["race_once"] = True  # one race: a reset after the finish would restart it
     env = make_env("mavlink", track_obj, num_envs=1, seed=seed, start_position_noise=0.0,
                    start_yaw_noise=0.0, backend_options=options, **settings)
-    link: PeerLink = env.link
+    link: PeerLink = env.physics.link
     rows: dict[str, list] = {"velocity": [], "rpy": [], "gyro": [], "force": [], "action": []}
 
     def record() -> None:
@@ -223,7 +223,7 @@ def fly(connect: str, policy: str = "scripted", track: str | None = None,
     if link.race is not None and outcome == "completed" and peer is None:
         outcome = "not finished (the simulator's race status)"
     figures = link_figures(link.stats)
-    stream = getattr(env, "stream", None)
+    stream = getattr(env.physics, "stream", None)
     return {
         "completed": bool(completed),
         "lap_time": lap_peer if lap_peer is not None else lap_env,
