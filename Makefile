@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint clean
+.PHONY: setup demo test test-slow lint clean
 
 $(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,9 +25,15 @@ demo: setup
 	$(BIN)/icarus eval --policy out/demo-run --backend mujoco --track straight-3 --episodes 20 --seed 0 --json out/eval-demo-run.json
 	$(BIN)/icarus eval --policy pretrained --backend mujoco --track straight-3 --episodes 100 --seed 0 --json out/eval-pretrained.json
 
+# The default run (within 5 minutes on 2 cores); the tests marked slow (a sysid fit on
+# crazyflow, sweeps across processes, the README's examples, ...) are the second step,
+# which CI runs too.
 test: setup
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
+
+test-slow: setup
+	$(BIN)/python -m pytest -m slow
 
 clean:
 	rm -rf $(VENV) out runs *.egg-info

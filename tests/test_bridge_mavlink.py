@@ -142,6 +142,7 @@ def test_cli_mistakes_are_one_line():
 # --- loopback ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_check_backend_passes_in_lockstep_against_sim_server():
     """The whole conformance suite through MAVLink, sim-server wrapping MuJoCo (its envs
     each a client of their own: they speak first, one lockstep drone each)."""
@@ -186,6 +187,7 @@ def test_scripted_pilot_completes_straight3_in_real_time(flight):
     assert "command latency" in table and "deadline misses" in table
 
 
+@pytest.mark.slow
 def test_sysid_recovers_the_sim_servers_drone_from_a_fly_log(flight):
     """thrust/weight (what a straight course excites best) within 10 %. The pitch rate gain
     is fitted 10 % low from a real-time flight (22.4-22.5 against 25: the command lands on

@@ -10,9 +10,13 @@ import pytest
 from icarus.conformance import REQUIRED_CHECKS, run_check
 from icarus.registry import backend_names
 
+#: crazyflow compiles JAX for each env it builds: its rows run in the slow step of CI
+BACKENDS = [pytest.param(b, marks=pytest.mark.slow) if b == "crazyflow" else b
+            for b in backend_names()]
+
 
 @pytest.mark.parametrize("check", REQUIRED_CHECKS)
-@pytest.mark.parametrize("backend", backend_names())
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_backend_conforms(backend: str, check: str) -> None:
     """With the backend's own drone (a simulator's fitted drone file, else racer); a check
     the backend declares as a known deviation must still fail (strict xfail)."""

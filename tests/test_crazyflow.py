@@ -166,6 +166,7 @@ def test_the_guess_has_crazyflows_airframe_geometry():
     assert guess.arm_length / np.sqrt(2) == pytest.approx(float(truth["L"]), rel=1e-3)
 
 
+@pytest.mark.slow
 def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
     """The fit sees only reset/step and the observation; crazyflow's own parameter file is
     the truth: the motors' thrust range (thrust_min, thrust_max per motor over its 43.4 g)
@@ -185,6 +186,7 @@ def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
     assert result.values["thrust_saturation"] < 0.9
 
 
+@pytest.mark.slow
 def test_the_fit_replays_as_fitted(fitted_on_crazyflow):
     """What `--plot` draws is the fitted model's flight: its residuals are the reported ones
     (re-flying the written file's fields instead would map the recorded actions with the
@@ -199,6 +201,7 @@ def test_the_fit_replays_as_fitted(fitted_on_crazyflow):
     assert abs(res[:, 2].mean()) < 0.1
 
 
+@pytest.mark.slow
 def test_the_shipped_drone_file_is_what_sysid_fits_today(fitted_on_crazyflow):
     """The plugin's cf21B_500.toml is this fit (tests/test_contract.py runs every check on
     crazyflow with that file, and none is a known deviation any more)."""

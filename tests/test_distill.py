@@ -72,6 +72,7 @@ def test_the_observation_history_stacks_newest_first_and_resets_rows():
     assert seen == [[1, 0], [2, 0], [3, 1], [4, 2]]
 
 
+@pytest.mark.slow
 def test_a_distilled_student_flies_its_teachers_course(tmp_path):
     """A race39 student of the shipped straight-3 pilot: the teacher's flying, learned by
     imitation in 30 k steps (the untrained network flies 0 %: see the last assert)."""

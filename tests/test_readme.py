@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 BLOCKS = re.findall(r"```bash\n(.*?)```", README, flags=re.S)
@@ -28,6 +30,7 @@ def test_ci_runs_the_readme_test_command():
     lines = [line for line in lines if line]
     assert lines[0].startswith("set -e")
     assert lines[-1] == commands(BLOCKS[0])[1]  # make test
+    assert "make test-slow" in lines  # the tests marked slow: checked in CI as well
     assert lines.index("export ICARUS_CI=1") < len(lines) - 1
     install = next(i for i, line in enumerate(lines) if "apt-get install" in line)
     assert "|| echo" not in text and "|| true" not in text  # no failure swallowed
@@ -47,11 +50,12 @@ def test_ci_makes_a_hidden_skip_fail(monkeypatch):
 
 
 def test_make_targets_exist():
-    for target in ("demo", "test"):
+    for target in ("demo", "test", "test-slow"):
         proc = subprocess.run(["make", "-n", target], cwd=ROOT, capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow
 def test_readme_icarus_examples_run(tmp_path):
     examples = [c for block in BLOCKS[1:] for c in commands(block) if c.startswith("icarus ")]
     assert examples, "the README shows icarus commands"

@@ -94,6 +94,7 @@ def _run(run_dir: Path) -> Run:
 # --- Ctrl-C -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
     """A scheduler's SIGTERM loses nothing either: a checkpoint, one line, exit 143."""
     proc, run, run_dir = _training_with_checkpoints(tmp_path, 1)
@@ -108,6 +109,7 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
     assert checkpoint_problem(newest) is None
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> None:
     proc, run, run_dir = _training_with_checkpoints(tmp_path, 1)
     time.sleep(0.3)  # into the next rollout
@@ -136,6 +138,7 @@ def test_ctrl_c_saves_a_checkpoint_and_resume_continues(tmp_path: Path) -> None:
 # --- SIGKILL ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigkill_loses_at_most_one_checkpoint_interval(tmp_path: Path) -> None:
     """Checkpoints are written at the first rollout start at or past each multiple of
     ``checkpoint_every``, after the update, so the steps logged after the newest checkpoint

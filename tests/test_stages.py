@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from tiny import tiny_config
 from typer.testing import CliRunner
 
@@ -47,6 +48,7 @@ def test_a_run_from_before_stages_keeps_its_old_config_as_the_first_stage(tmp_pa
     assert second["from_step"] == 1000 and second["changes"] == {"train.steps": 2000}
 
 
+@pytest.mark.slow
 def test_a_resumed_run_with_a_new_config_lists_both_stages_in_its_pilot(tmp_path):
     config = tmp_path / "tiny.toml"
     config.write_text(tiny_config())

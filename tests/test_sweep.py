@@ -32,6 +32,7 @@ def show(out: Path, *extra: str) -> dict:
     return json.loads(proc.stdout)
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_where_it_stopped(tmp_path):
     """SIGKILL while trial 1 trains; the same command again fails that trial, retries it with
     the same parameters in the same run directory and completes the study; every trial is
@@ -69,6 +70,7 @@ def test_a_killed_sweep_resumes_where_it_stopped(tmp_path):
     assert flown.returncode == 0, flown.stderr
 
 
+@pytest.mark.slow
 def test_two_processes_share_one_journal_without_duplicate_trials(tmp_path):
     out = tmp_path / "sweep"
     procs = [subprocess.Popen([sys.executable, "-m", "icarus.cli", "sweep", str(SMOKE),
@@ -142,6 +144,7 @@ def postgres():
         shutil.rmtree(data, ignore_errors=True)
 
 
+@pytest.mark.slow
 def test_a_sweep_on_postgresql_shared_by_two_workers(tmp_path, postgres):
     out = tmp_path / "sweep"
     proc = icarus("sweep", str(SMOKE), "--trials", "3", "--jobs", "2", "--out", str(out),
