@@ -58,7 +58,9 @@ def test_reset_settles_on_a_new_started_race_only():
 
 
 def test_default_client_completes_a_race_scripted():
-    report, srv = fly_strict()
+    # straight-3: on slalom-3 the scripted pilot cuts the openings' edges, which the drone's
+    # collision radius no longer lets it pass (docs/tracks.md)
+    report, srv = fly_strict(track="straight-3")
     assert report["completed"] and report["outcome"] == "completed", report
     assert report["gates_passed_peer"] == 3
     # the lap is the race clock's (finish since boot minus start), not the finish time
