@@ -186,7 +186,7 @@ def test_learning_curves_errors(tmp_path):
 def test_lap_plot_views_fit_the_optimal_path(tmp_path, flown, monkeypatch):
     """An optimal path that swings wider than the flown ones (here 3.5 m to the side and
     2.5 m above the gates) stays inside both views, as the flights do."""
-    import icarus.plotting as plotting
+    import icarus.plotting.laps as plotting
 
     track, results, report = flown
     views = []
