@@ -47,7 +47,9 @@ from .observers import Readings, StateObserver, make_observer
 from .physics import PhysicsSpec
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events
 from .reward import RewardShaper, progress_potential
-from .state import GRAVITY, DroneState, euler_to_quat, quat_to_euler, quat_to_rotmat, world_to_body
+from .sensors import imu_readings
+from .starts import check_start_clearance, check_start_trajectory, start_states
+from .state import GRAVITY, DroneState, quat_to_euler, quat_to_rotmat, world_to_body
 from .tracks import Track, TrackBatch
 from .tracks.source import FixedTrack, TrackSource, as_track_source
 
@@ -492,95 +494,14 @@ class DroneRacingEnv(VectorEnv):
         self._track_replay[ids] = got.replayed
 
     def _check_start_trajectory(self, track: Track | None, name: str):
-        """The ``start_trajectory`` lap, checked against the track it is to start on: a
-        fixed track whose gates the lap passes, one per passage of the course."""
-        path = self.config.start_trajectory
-        if path is None:
-            return None
-        from .optimal import OptimalResult, _gates_of_course
-
-        lap = OptimalResult.load(path, "start_trajectory")
-        if track is None:
-            raise IcarusUserError(
-                f"start_trajectory {path} is a lap of one track, but this env flies "
-                f"{name} (a track per env); drop start_trajectory or fly one track")
-        if len(lap.gate_times) != track.course_length:
-            raise IcarusUserError(
-                f"start_trajectory {path} passes {len(lap.gate_times)} gates, but "
-                f"{track.name!r} has {track.course_length} passages; solve it with "
-                f"`icarus optimal --track {track.name} --out {path}`")
-        at_gates, _, _, _ = lap.state_at(np.asarray(lap.gate_times))
-        for i, (g, p) in enumerate(zip(_gates_of_course(track), at_gates, strict=True)):
-            miss = float(np.linalg.norm(p - np.asarray(g.position)))
-            if miss > g.size:
-                raise IcarusUserError(
-                    f"start_trajectory {path} (a lap of {lap.track!r}) is {miss:.1f} m from "
-                    f"gate {i} of {track.name!r} when it passes it: a lap of another track "
-                    f"or of this one moved; solve it with `icarus optimal --track "
-                    f"{track.name} --out {path}`")
-        return lap
+        return check_start_trajectory(self.config.start_trajectory, track, name)
 
     def _check_start_clearance(self, track: Track) -> None:
-        """Start noise must not put a drone on the ground before it has flown."""
-        cfg = self.config
-        heights = [("start_position", track.start_position[2])]
-        if cfg.random_start_gate:
-            heights += [(f"gates[{i}]", g.position[2]) for i, g in enumerate(track.gates)]
-        name, lowest = min(heights, key=lambda item: item[1])
-        floor = self.drone.collision_radius
-        if lowest - cfg.start_position_noise <= floor:
-            raise IcarusUserError(
-                f"start_position_noise = {cfg.start_position_noise} m can start a drone below "
-                f"{floor} m (the ground crash height) on track {track.name!r} ({name} is at "
-                f"z = {lowest:.2f} m); use a noise below {lowest - floor:.2f} m"
-            )
+        check_start_clearance(self.config, track, self.drone.collision_radius)
 
     def _start_states(self, ids: np.ndarray) -> tuple[DroneState, np.ndarray]:
         """Start states for envs ``ids`` and the course index each starts at."""
-        n, ta, cfg = ids.size, self.track_batch, self.config
-        position = ta.start_position[ids].copy()
-        yaw = ta.start_yaw[ids].copy()
-        course_index = np.zeros(n, dtype=np.int64)
-        course_length, num_gates = ta.course_length[ids], ta.num_gates[ids]
-        if cfg.random_start_gate and not ta.hover and (course_length > 1).any():
-            # k = -1 is the track's start pose; k >= 0 starts just past gate k. On lapped
-            # tracks k is drawn over the first lap, so the start pose keeps its share.
-            high = np.minimum(course_length - 1, num_gates)
-            if (high == high[0]).all():  # one track: the draw as it always was
-                k = self._rng.integers(-1, int(high[0]), size=n)
-            else:
-                k = self._rng.integers(-1, high)
-            k[course_length <= 1] = -1
-            at_gate = k >= 0
-            rows, gate = ids[at_gate], k[at_gate] % num_gates[at_gate]
-            normal = ta.normals[rows, gate]
-            position[at_gate] = ta.centers[rows, gate] + 0.5 * normal
-            yaw[at_gate] = np.arctan2(normal[:, 1], normal[:, 0])
-            course_index[at_gate] = k[at_gate] + 1
-        noise = cfg.start_position_noise
-        position += self._rng.uniform(-noise, noise, size=(n, 3))
-        yaw += self._rng.uniform(-cfg.start_yaw_noise, cfg.start_yaw_noise, size=n)
-        rpy = np.zeros((n, 3))
-        rpy[:, 2] = yaw
-        state = DroneState(position, euler_to_quat(rpy), np.zeros((n, 3)), np.zeros((n, 3)))
-        if self._start_lap is not None:
-            self._start_on_lap(state, course_index)
-        return state, course_index
-
-    def _start_on_lap(self, state: DroneState, course_index: np.ndarray) -> None:
-        """Move a ``start_trajectory_share`` of the start states onto the start lap, at a
-        random time before its last passage (position noise kept, attitude the lap's)."""
-        lap, share = self._start_lap, self.config.start_trajectory_share
-        on = self._rng.random(state.num) < share
-        if not on.any():
-            return
-        t = self._rng.uniform(0.0, lap.gate_times[-1], size=int(on.sum()))
-        position, velocity, quat, rates = lap.state_at(t)
-        noise = self.config.start_position_noise
-        state.position[on] = position + self._rng.uniform(-noise, noise, size=position.shape)
-        state.velocity[on], state.quaternion[on], state.angular_velocity[on] = (
-            velocity, quat, rates)
-        course_index[on] = np.searchsorted(np.asarray(lap.gate_times), t, side="right")
+        return start_states(self.track_batch, ids, self.config, self._rng, self._start_lap)
 
     def _reset_envs(self, ids: np.ndarray, first: bool = False) -> DroneState | None:
         """Restart envs ``ids`` (on new tracks, if the source draws); returns their start
@@ -616,15 +537,9 @@ class DroneRacingEnv(VectorEnv):
         rotmat = quat_to_rotmat(s.quaternion)
         specific_force = self._specific_force[rows]
         gyro = s.angular_velocity
-        std, bias = self._imu_std[rows], self._imu_bias[rows]
-        if cfg.imu_accel_noise > 0 or "imu_accel_noise" in self._draws:
-            specific_force = specific_force + self._sensor_rng.normal(
-                0.0, 1.0, specific_force.shape) * std[:, :1]
-        if cfg.imu_gyro_noise > 0 or "imu_gyro_noise" in self._draws:
-            gyro = gyro + self._sensor_rng.normal(0.0, 1.0, gyro.shape) * std[:, 1:]
-        if "imu_accel_bias" in self._draws or "imu_gyro_bias" in self._draws:
-            specific_force = specific_force + bias[:, :3]
-            gyro = gyro + bias[:, 3:]
+        specific_force, gyro = imu_readings(
+            specific_force, gyro, self._imu_std[rows], self._imu_bias[rows], cfg, self._draws,
+            self._sensor_rng)
         readings = Readings(
             rows=rows, state=s, rotmat=rotmat, rpy=rpy, specific_force=specific_force,
             gyro=gyro, course_index=self._course_index[rows], steps=self._steps[rows],
