@@ -20,6 +20,13 @@ episode, the last observation of the finished one in ``info["final_obs"]``
 (masked by ``info["_final_obs"]``), and the finished episode's statistics in
 the other ``info`` arrays. This matches stable-baselines3's ``VecEnv``
 contract, which the adapter in ``icarus.policies.sb3.vecenv`` relies on.
+
+Why this module is long: ``step`` composes the race (physics, gate events, crashes,
+reward, episode ends and autoresets) in one place so its order is readable top to
+bottom, and the env keeps the per-env race bookkeeping (tracks per env, randomization
+draws, privileged views). Observers, start states, sensors, the physics component and
+the config live in their own modules; gathering the race state in one dataclass with
+the step in named stages is the next cut.
 """
 
 from __future__ import annotations

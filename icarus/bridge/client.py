@@ -5,6 +5,12 @@ clock it runs on and the figures of the link (latency, IMU jitter, deadline miss
 ``icarus fly`` measures and falls back on (``icarus.bridge.runner``). Frames are converted
 here, at the boundary: telemetry arrives NED/FRD and is stored in ICARUS frames (world z up,
 body FLU, ``icarus.bridge.link``); commands leave as FRD rates and normalized thrust.
+
+Why this module is long: ``PeerLink`` is one session with a simulator, a state machine
+whose states (waiting for the HEARTBEAT, the session probe, arming, SIM_RESET and the
+race start, stepping in lockstep or on the wall clock, the failsafe) read and write the
+same telemetry and clock; cut apart, each piece would need all of it. Its options
+(``options.py``) and figures (``figures.py``) live apart.
 """
 
 from __future__ import annotations
@@ -12,15 +18,14 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..errors import IcarusUserError
 from ..state import GRAVITY, DroneState, euler_to_quat, quat_to_rotmat, world_to_body
 from .codecs import RACE_STATUS_TYPE, PacketError, RaceStatus, SetState
+from .figures import LinkStats, link_figures, percentile_ms  # noqa: F401  (re-exported)
 from .link import (
     ARM_COMMAND,
     ARMED_FLAG,
@@ -30,10 +35,7 @@ from .link import (
     DENIED_RATE,
     DENIED_REAL_TIME,
     FEATURE_TELEPORT,
-    RATES_RAD_S_FLAG,
     SESSION_COMMAND,
-    SIM_RESET_COMMAND,
-    SIMULATOR_PORT,
     MavlinkSocket,
     attitude_target,
     flip,
@@ -43,111 +45,14 @@ from .link import (
     heartbeat,
     mavlink,
     parse_address,
-    same_endpoint,
 )
+from .options import MavlinkOptions
 from .throttle import ThrottleCurve
 
 #: ODOMETRY child_frame_id values whose velocity is in the body frame (else: the world's).
 _BODY_FRAMES = {mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_BODY_NED,
                 mavlink.MAV_FRAME_BODY_OFFSET_NED}
 _WATCHED_ACKS = (SESSION_COMMAND, ARM_COMMAND)
-
-
-class MavlinkOptions(BaseModel):
-    """``[env] backend_options`` of the ``mavlink`` backend (``--backend-option KEY=VALUE``).
-
-    The defaults follow the competition's official example client (second-hand, docs/
-    competition.md): listen on the client port 14550 for the simulator's HEARTBEAT, arm,
-    SIM_RESET 31000, rates in rad/s (type_mask flag 16)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    address: str = Field(
-        f"udp:127.0.0.1:{SIMULATOR_PORT}", description="The simulator's MAVLink address, "
-        "udp:HOST:PORT (the competition simulator's own port is 14560). Listening, the "
-        "client answers whoever sent the HEARTBEAT; send_first=true sends here first.")
-    listen: str = Field(
-        f"udp:0.0.0.0:{CLIENT_PORT}", description="Local udp:HOST:PORT the client receives "
-        "on: the simulator streams to its client port (14550) unprompted. Port 0 (any free "
-        "one) only with send_first=true.")
-    send_first: bool = Field(
-        False, description="Send a HEARTBEAT to address first instead of waiting for the "
-        "simulator's (a peer that answers whoever it hears, e.g. `icarus sim-server` on a "
-        "private port).")
-    lockstep: bool | Literal["auto"] = Field(
-        "auto", description="true: require the lockstep handshake (icarus sim-server "
-        "--lockstep); false: the wall clock; auto: lockstep if the peer accepts it.")
-    rate_flag: int = Field(
-        RATES_RAD_S_FLAG, ge=0, le=255, description="Bits OR-ed into SET_ATTITUDE_TARGET's "
-        "type_mask besides ATTITUDE_IGNORE: 16 is the teams' flag for rates in rad/s "
-        "(second-hand); 0 for a standard MAVLink peer.")
-    roll_sign: Literal[-1, 1] = Field(
-        1, description="Sign of the roll rate sent, relative to body FRD (second-hand sources "
-        "disagree; `icarus probe` measures it).")
-    pitch_sign: Literal[-1, 1] = Field(1, description="Sign of the pitch rate sent (FRD).")
-    yaw_sign: Literal[-1, 1] = Field(1, description="Sign of the yaw rate sent (FRD).")
-    rate_scale: tuple[float, float, float] = Field(
-        (1.0, 1.0, 1.0), description="The simulator's achieved rate per commanded rate, roll, "
-        "pitch, yaw (`icarus probe` measures it); commands are divided by it.")
-    hover_throttle: float | None = Field(
-        None, gt=0, lt=1, description="The simulator's hover throttle: a power throttle curve "
-        "through it (icarus.bridge.throttle); default: linear.")
-    throttle_table: list[tuple[float, float]] | None = Field(
-        None, description="The simulator's throttle curve as [throttle, thrust fraction] "
-        "points (instead of hover_throttle).")
-    arm: bool = Field(
-        True, description="Arm (MAV_CMD_COMPONENT_ARM_DISARM) and re-arm every 0.4 s until "
-        "the HEARTBEAT says armed, as the official example does.")
-    system: int = Field(1, ge=0, le=255, description="The simulator's MAVLink system id.")
-    component: int = Field(1, ge=0, le=255, description="The simulator's component id.")
-    connect_timeout: float = Field(5.0, gt=0, description="s to wait for the first HEARTBEAT.")
-    request_timeout: float = Field(2.0, gt=0,
-                                   description="s to wait for the answer to a step or reset.")
-    telemetry_timeout: float = Field(
-        0.5, gt=0, description="Wall clock: telemetry silent (or non-finite) this long is a "
-        "lost link, s.")
-    heartbeat_grace: float = Field(
-        0.5, gt=0, description="Wall clock: a HEARTBEAT overdue by this long (past the "
-        "peer's own interval) is a lost link, s.")
-    reset: Literal["auto", "teleport", "sim_reset"] = Field(
-        "auto", description="teleport: ICARUS's set-state packet (icarus sim-server without "
-        "--strict); sim_reset: the simulator's own reset command, then wait for the new race "
-        "to start; auto: teleport if the peer offers it.")
-    sim_reset_command: int = Field(
-        SIM_RESET_COMMAND, ge=0, le=65535,
-        description="COMMAND_LONG id of the simulator's reset (teams' copies of the official "
-        "example: 31000).")
-    settle_timeout: float = Field(
-        10.0, gt=0, description="s to wait for a sim_reset to settle and its race to start.")
-    camera_listen: str = Field(
-        "udp:0.0.0.0:5600", description="Local udp:HOST:PORT of the camera stream (the "
-        "official example's 5600); opened for a pilot of the deployable observation, which "
-        "then flies on the frames and the IMU, no pose (icarus.bridge.camera).")
-    race_once: bool = Field(
-        False, description="Reset the simulator once (the first reset) and never again: "
-        "`icarus fly` flies one race (a later reset would restart the race just flown).")
-
-    @field_validator("address", "listen", "camera_listen")
-    @classmethod
-    def _address(cls, value: str) -> str:
-        parse_address(value)  # one line naming the value if it is not udp:HOST:PORT
-        return value
-
-    @model_validator(mode="after")
-    def _endpoints(self) -> MavlinkOptions:
-        listen, address = parse_address(self.listen, "listen"), parse_address(self.address)
-        if same_endpoint(listen, address):
-            raise ValueError(
-                f"listen {self.listen} is the simulator's address {self.address}: the client "
-                "would hear its own messages; listen on the client port (udp:0.0.0.0:14550) "
-                "and give the simulator's port (14560) as the address")
-        if listen[1] == 0 and not self.send_first:
-            raise ValueError(f"listen {self.listen}: a simulator cannot stream to an "
-                             "ephemeral port; give a fixed port or set send_first=true")
-        if any(not (0.05 <= abs(g) <= 20) for g in self.rate_scale):
-            raise ValueError(f"rate_scale {self.rate_scale}: each is the measured "
-                             "rate per commanded rate, 0.05-20 in size")
-        return self
 
 
 def race_settled(before: int | None, status: RaceStatus | None) -> bool:
@@ -175,24 +80,6 @@ class Pose:
     rates: np.ndarray  # (3,) body FLU, rad/s
     peer_time: float  # s, the peer's clock
     arrival: float  # s, local monotonic clock
-
-
-@dataclass
-class LinkStats:
-    """What the link measured (local clock, s, unless noted)."""
-
-    deadline_misses: int = 0
-    steps: int = 0
-    latency: list[float] = field(default_factory=list)  # telemetry used -> command at the peer
-    compute: list[float] = field(default_factory=list)  # observation delivered -> command sent
-    round_trip: list[float] = field(default_factory=list)  # TIMESYNC
-    imu_intervals: list[float] = field(default_factory=list)  # by time_usec
-    imu_arrival_intervals: list[float] = field(default_factory=list)
-    collisions: int = 0  # COLLISION samples
-    contact_episodes: int = 0  # runs of samples (a new one after 0.1 s without)
-    heartbeats: int = 0
-    bad_packets: int = 0
-    nonfinite: int = 0  # telemetry messages dropped for NaN or inf fields
 
 
 class PeerLink:
@@ -722,38 +609,3 @@ class PeerLink:
             force = np.array([0.0, 0.0, GRAVITY])
         return DroneState(held.position, held.quaternion, held.velocity,
                           held.angular_velocity, force[None].copy())
-
-
-def percentile_ms(values: list[float], q: float) -> float | None:
-    """The ``q``-th percentile of ``values`` (s) in ms, None when empty."""
-    return None if not values else float(np.percentile(np.asarray(values) * 1e3, q))
-
-
-def link_figures(stats: LinkStats) -> dict:
-    """The link's figures for a report (ms; None where nothing was measured)."""
-    intervals = stats.imu_intervals
-
-    def spread(values):
-        return {"p50": percentile_ms(values, 50), "p99": percentile_ms(values, 99),
-                "max": percentile_ms(values, 100)}
-
-    return {
-        "deadline_misses": stats.deadline_misses,
-        "steps": stats.steps,
-        "latency_ms": spread(stats.latency),
-        "compute_ms": spread(stats.compute),
-        "round_trip_ms": spread(stats.round_trip),
-        "imu": {
-            "rate_hz": (None if not intervals else float(1.0 / np.mean(intervals))),
-            "interval_ms": spread(intervals),
-            "interval_std_ms": (None if not intervals else float(np.std(intervals) * 1e3)),
-            "arrival_jitter_ms": (None if len(stats.imu_arrival_intervals) < 2 else float(
-                np.std(np.subtract(stats.imu_arrival_intervals, intervals[-len(
-                    stats.imu_arrival_intervals):])) * 1e3)),
-        },
-        "collision_samples": stats.collisions,
-        "contact_episodes": stats.contact_episodes,
-        "heartbeats": stats.heartbeats,
-        "bad_packets": stats.bad_packets,
-        "nonfinite_telemetry": stats.nonfinite,
-    }
