@@ -34,9 +34,10 @@ def test_the_probe_recovers_non_default_settings_and_its_files_fly(tmp_path):
     assert env["backend_options"]["hover_throttle"] == pytest.approx(0.42, abs=0.01)
     drone = load_drone_file(tmp_path / env["drone"])
     assert drone.thrust_to_weight == pytest.approx(3.3, rel=0.02) and drone.name == "probed"
-    # a client set from the probe's options completes a race on that simulator (with pose)
-    with running_server(**{**SIMULATOR, "pose": True, "track": "slalom-3"}) as (srv, where):
-        flown = fly(where["address"], "scripted", "slalom-3", episode_time=12.0,
+    # a client set from the probe's options completes a race on that simulator (with pose;
+    # straight-3: the scripted pilot clips slalom-3's frames with the drone's body)
+    with running_server(**{**SIMULATOR, "pose": True, "track": "straight-3"}) as (srv, where):
+        flown = fly(where["address"], "scripted", "straight-3", episode_time=12.0,
                     drone=str(tmp_path / env["drone"]),
                     backend_options={**where, "lockstep": True, **env["backend_options"]},
                     say=lambda line: None)
@@ -44,8 +45,8 @@ def test_the_probe_recovers_non_default_settings_and_its_files_fly(tmp_path):
 
 
 def test_without_the_probes_options_that_simulator_is_not_flown():
-    with running_server(**{**SIMULATOR, "pose": True, "track": "slalom-3"}) as (_, where):
-        flown = fly(where["address"], "scripted", "slalom-3", episode_time=6.0,
+    with running_server(**{**SIMULATOR, "pose": True, "track": "straight-3"}) as (_, where):
+        flown = fly(where["address"], "scripted", "straight-3", episode_time=6.0,
                     backend_options={**where, "lockstep": True}, say=lambda line: None)
     assert not flown["completed"], flown
 
