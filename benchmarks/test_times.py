@@ -1,0 +1,53 @@
+"""Wall time of the two test steps CI runs: `make test`'s pytest run (the default
+selection, `-m 'not benchmark and not slow'`) and `make test-slow` (`-m slow`), each a
+fresh process in the repository, counted and timed.
+
+    python benchmarks/test_times.py --out benchmarks/results/test-times.json
+
+Run it on a quiet machine (nothing else on the cores): the target (issue 31) is the
+default run within 5 minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+STEPS = {"make test": [], "make test-slow": ["-m", "slow"]}
+
+
+def run_step(extra: list[str]) -> dict:
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *extra],
+                          cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    tail = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else ""
+    counts = {k: int(v) for v, k in re.findall(r"(\d+) (passed|failed|skipped|errors?)", tail)}
+    return {"wall_s": round(wall, 1), "returncode": proc.returncode, "counts": counts,
+            "summary": tail}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args()
+    sys.path.insert(0, str(ROOT))
+    from icarus.bench import provenance
+
+    report = {**provenance("python benchmarks/test_times.py --out " + str(args.out)),
+              "cpus": os.cpu_count(), "steps": {}}
+    for name, extra in STEPS.items():
+        report["steps"][name] = run_step(extra)
+        print(f"{name}: {report['steps'][name]['wall_s']} s, {report['steps'][name]['summary']}")
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
