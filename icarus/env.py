@@ -21,12 +21,12 @@ episode, the last observation of the finished one in ``info["final_obs"]``
 the other ``info`` arrays. This matches stable-baselines3's ``VecEnv``
 contract, which the adapter in ``icarus.policies.sb3.vecenv`` relies on.
 
-Why this module is long: ``step`` composes the race (physics, gate events, crashes,
-reward, episode ends and autoresets) in one place so its order is readable top to
-bottom, and the env keeps the per-env race bookkeeping (tracks per env, randomization
-draws, privileged views). Observers, start states, sensors, the physics component and
-the config live in their own modules; gathering the race state in one dataclass with
-the step in named stages is the next cut.
+Why this module is long: it is the race core, and its parts are in one file so the
+order of a step reads top to bottom: ``step`` in named stages (``_advance_physics``,
+``_race_events``, ``_reward``, ``_step_info``, ``_end_episodes``), resets, track
+assignment per env, randomization draws and the privileged views. The race state is one
+dataclass (``race_state.RaceState``); observers, start states, sensors, the physics
+component and the config live in their own modules.
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ from .observation import (
 from .observers import Readings, StateObserver, make_observer
 from .physics import PhysicsSpec
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events
+from .race_state import RaceState, StepEvents
 from .reward import RewardShaper, progress_potential
 from .sensors import imu_readings
 from .starts import check_start_clearance, check_start_trajectory, start_states
@@ -135,24 +136,16 @@ class DroneRacingEnv(VectorEnv):
         self._imu_bias = np.zeros((self.num_envs, 6))  # accelerometer xyz, gyro xyz
         self._seed_streams(seed)
         self._obs = np.zeros((n, self.obs_dim), dtype=np.float32)
-        self._last_action = np.zeros((n, 4))
         self.observer = make_observer(self.config, n, self.max_steps)
         self._state = DroneState.zeros(n)
+        self.race = RaceState.zeros(n)  # the race bookkeeping of every env
         self._specific_force = np.zeros((n, 3))  # body frame, the IMU's accelerometer
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._course_index = np.zeros(n, dtype=np.int64)  # gate passages so far
-        self._start_index = np.zeros(n, dtype=np.int64)
-        self._potential = np.zeros(n)
-        self._gate_speed_sum = np.zeros(n)
         self._no_normal = np.zeros((n, 3))
         self._rows = np.arange(n)
         self._native_period = 0  # control periods the simulator's own clock has run
         #: Set by a training adapter whose critic sees the privileged state (asymmetric
         #: actor-critic): ``step`` then also reports ``info["final_privileged"]``.
         self.emit_privileged = False
-        self._track_id = np.zeros(n, dtype=np.int64)
-        self._track_level = np.zeros(n, dtype=np.int64)
-        self._track_replay = np.zeros(n, dtype=bool)
         self.set_track(track)
         if self.config.observation == "deployable" and self.config.camera.source == "frames":
             from .camera.frames import RenderedCorners  # corners from rendered frames
@@ -251,6 +244,9 @@ class DroneRacingEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """One control period for every env, in named stages: the physics advances under
+        the actions, the race events follow from the two positions, then the reward, the
+        info, the observation, and the autoreset of the envs whose episode ended."""
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
         actions = np.asarray(actions, dtype=np.float64)
@@ -260,8 +256,23 @@ class DroneRacingEnv(VectorEnv):
                 "[thrust, roll rate, pitch rate, yaw rate] row per env"
             )
         check_actions_finite(actions)
-        self._last_action[:] = actions
+        self.race.last_action[:] = actions
         prev = self._state
+        state, finite = self._advance_physics(actions, prev)
+        events = self._race_events(prev, state, finite)
+        reward, components = self._reward(state, events)
+        info = self._step_info(state, events, components)
+        obs = self._observe(rpy=events.rpy)
+        if self.emit_privileged:  # the critic's view of the state each episode ended in
+            info["final_privileged"] = self.privileged_observation()
+        if events.done.any():
+            obs = self._end_episodes(obs, events, info)
+        return obs.copy(), reward.astype(np.float32), events.terminated, events.truncated, info
+
+    def _advance_physics(self, actions: np.ndarray, prev: DroneState
+                         ) -> tuple[DroneState, np.ndarray]:
+        """Stage 1: the physics flies one period; a non-finite state keeps its previous
+        values (NaN stays out of observations and rewards) and is reported by ``finite``."""
         self.physics_step(action_to_command(actions, self.drone_batch))
         state = self.physics_state()
         finite = state.is_finite()
@@ -282,10 +293,15 @@ class DroneRacingEnv(VectorEnv):
         if not finite.all():
             self._specific_force[~finite] = 0.0
         self._state = state
-        self._steps += 1
+        self.race.steps += 1
+        return state, finite
 
-        ta, rows = self.track_batch, self._rows
-        target = self._course_index % ta.num_gates
+    def _race_events(self, prev: DroneState, state: DroneState, finite: np.ndarray
+                     ) -> StepEvents:
+        """Stage 2: gate passages, crashes and episode ends, from the segment prev -> state
+        (pure functions of ``icarus.race``); the race state counts the passages."""
+        ta, race = self.track_batch, self.race
+        target = race.course_index % ta.num_gates
         if ta.hover:
             passed = np.zeros(self.num_envs, dtype=bool)
             frame_hit = passed
@@ -299,87 +315,100 @@ class DroneRacingEnv(VectorEnv):
         crashed = cause != CRASH_NONE
         passed &= ~crashed
         potential_after = progress_potential(
-            state.position, ta.centers[rows, target], ta.normals[rows, target],
+            state.position, ta.centers[self._rows, target], ta.normals[self._rows, target],
             self.config.reward.progress_mode,
         )
-        self._gate_speed_sum[passed] += np.linalg.norm(state.velocity[passed], axis=1)
-        self._course_index += passed
-        completed = (self._course_index >= ta.course_length) & (not ta.hover)
-        truncated = (self._steps >= self.max_steps) & ~crashed & ~completed
+        race.gate_speed_sum[passed] += np.linalg.norm(state.velocity[passed], axis=1)
+        race.course_index += passed
+        completed = (race.course_index >= ta.course_length) & (not ta.hover)
+        truncated = (race.steps >= self.max_steps) & ~crashed & ~completed
         terminated = crashed | completed
-        done = terminated | truncated
-        rpy = quat_to_euler(state.quaternion)
-        reward, components = self.shaper.compute(
-            potential_before=self._potential,
-            potential_after=potential_after,
-            passed=passed,
-            crashed=crashed,
-            completed=completed,
-            velocity=state.velocity,
-            # a hover target has no passage direction: no alignment reward there
-            gate_normal=self._no_normal if ta.hover else ta.normals[rows, target],
-            rpy=rpy,
-            angular_velocity=state.angular_velocity,
-            dt=self.control_dt,
-            done=done,
-            view_angle=self._view_angle(state, ta.centers[rows, target])
-            if self.config.reward.perception > 0 else None,
-        )
-        new_target = self._course_index % ta.num_gates
-        self._potential = potential_after
-        if passed.any():  # re-base the potential on the new target gate
-            ids = np.flatnonzero(passed)
-            self._potential[ids] = progress_potential(
-                state.position[ids], ta.centers[ids, new_target[ids]],
-                ta.normals[ids, new_target[ids]],
-                self.config.reward.progress_mode,
-            )
-
-        elapsed = self._steps * self.control_dt
-        gates_passed = self._course_index - self._start_index
         if ta.hover:
             distance = np.linalg.norm(state.position - ta.centers[:, 0], axis=1)
             success = truncated & (distance < self.config.hover_tolerance)
         else:
             success = completed
+        return StepEvents(target=target, passed=passed, cause=cause, crashed=crashed,
+                          completed=completed, truncated=truncated, terminated=terminated,
+                          done=terminated | truncated, success=success,
+                          potential_after=potential_after,
+                          rpy=quat_to_euler(state.quaternion))
+
+    def _reward(self, state: DroneState, ev: StepEvents) -> tuple[np.ndarray, dict]:
+        """Stage 3: the shaped reward and its components; the progress potential moves on
+        to the new target gate of the envs that passed one."""
+        ta, rows, race = self.track_batch, self._rows, self.race
+        reward, components = self.shaper.compute(
+            potential_before=race.potential,
+            potential_after=ev.potential_after,
+            passed=ev.passed,
+            crashed=ev.crashed,
+            completed=ev.completed,
+            velocity=state.velocity,
+            # a hover target has no passage direction: no alignment reward there
+            gate_normal=self._no_normal if ta.hover else ta.normals[rows, ev.target],
+            rpy=ev.rpy,
+            angular_velocity=state.angular_velocity,
+            dt=self.control_dt,
+            done=ev.done,
+            view_angle=self._view_angle(state, ta.centers[rows, ev.target])
+            if self.config.reward.perception > 0 else None,
+        )
+        new_target = race.course_index % ta.num_gates
+        race.potential = ev.potential_after
+        if ev.passed.any():  # re-base the potential on the new target gate
+            ids = np.flatnonzero(ev.passed)
+            race.potential[ids] = progress_potential(
+                state.position[ids], ta.centers[ids, new_target[ids]],
+                ta.normals[ids, new_target[ids]],
+                self.config.reward.progress_mode,
+            )
+        return reward, components
+
+    def _step_info(self, state: DroneState, ev: StepEvents, components: dict
+                   ) -> dict[str, Any]:
+        """Stage 4: what the step reports per env (before any reset of this step)."""
+        ta, race = self.track_batch, self.race
+        elapsed = race.steps * self.control_dt
         info: dict[str, Any] = {
             "reward_components": components,
-            "gates_passed": gates_passed.copy(),
-            "passed_gate": passed,
-            "target_gate": new_target,
-            "crash_cause": _CRASH_CAUSE_NAMES[cause],
-            "crashed": crashed,
-            "success": success,
+            "gates_passed": (race.course_index - race.start_index).copy(),
+            "passed_gate": ev.passed,
+            "target_gate": race.course_index % ta.num_gates,
+            "crash_cause": _CRASH_CAUSE_NAMES[ev.cause],
+            "crashed": ev.crashed,
+            "success": ev.success,
             # a lap time only for a whole course (from the start pose, not a random gate)
-            "lap_time": np.where(completed & (self._start_index == 0), elapsed, np.nan),
+            "lap_time": np.where(ev.completed & (race.start_index == 0), elapsed, np.nan),
             "episode_time": elapsed,
-            "start_gate": self._start_index.copy(),
-            "speed_at_gates_sum": self._gate_speed_sum.copy(),
+            "start_gate": race.start_index.copy(),
+            "speed_at_gates_sum": race.gate_speed_sum.copy(),
             "position": state.position.copy(),  # world, m, before any reset of this step
-            "episode_done": done,
+            "episode_done": ev.done,
         }
         if not self.track_source.fixed:  # which track each env flew this step
-            info["track_id"] = self._track_id.copy()
-            info["track_level"] = self._track_level.copy()
-            info["track_replay"] = self._track_replay.copy()
+            info["track_id"] = race.track_id.copy()
+            info["track_level"] = race.track_level.copy()
+            info["track_replay"] = race.track_replay.copy()
         if self.randomized:  # the draws of the episode each env flew this step
             info["randomization"] = self.randomization()
-        obs = self._observe(rpy=rpy)
-        if self.emit_privileged:  # the critic's view of the state each episode ended in
-            info["final_privileged"] = self.privileged_observation()
-        if done.any():
-            info["final_obs"] = obs.copy()
-            info["_final_obs"] = done.copy()
-            ids = np.flatnonzero(done)
-            if not self.track_source.fixed:  # before the new draws: a replay learns from it
-                self.track_source.finished(self._track_id[ids], self._track_level[ids],
-                                           success[ids])
-            start = self._reset_envs(ids)
-            for field in ("position", "quaternion", "velocity", "angular_velocity"):
-                getattr(self._state, field)[ids] = getattr(start, field)
-            self._specific_force_at_rest(ids)
-            obs = self._observe(ids)  # only the rows of the envs that restarted
-        return obs.copy(), reward.astype(np.float32), terminated, truncated, info
+        return info
+
+    def _end_episodes(self, obs: np.ndarray, ev: StepEvents, info: dict[str, Any]
+                      ) -> np.ndarray:
+        """Stage 5: autoreset (SAME_STEP): the finished episodes' last observation goes to
+        ``info["final_obs"]`` and those envs start their next episode."""
+        info["final_obs"] = obs.copy()
+        info["_final_obs"] = ev.done.copy()
+        ids = np.flatnonzero(ev.done)
+        if not self.track_source.fixed:  # before the new draws: a replay learns from it
+            self.track_source.finished(self.race.track_id[ids], self.race.track_level[ids],
+                                       ev.success[ids])
+        start = self._reset_envs(ids)
+        for field in ("position", "quaternion", "velocity", "angular_velocity"):
+            getattr(self._state, field)[ids] = getattr(start, field)
+        self._specific_force_at_rest(ids)
+        return self._observe(ids)  # only the rows of the envs that restarted
 
     def close(self, **kwargs: Any) -> None:
         if getattr(self, "observer", None) is not None and hasattr(self.observer, "close"):
@@ -496,9 +525,9 @@ class DroneRacingEnv(VectorEnv):
         self.track_batch.set_rows(ids, got.tracks)
         for i, t in zip(ids, got.tracks, strict=True):
             self.env_tracks[i] = t
-        self._track_id[ids] = got.ids
-        self._track_level[ids] = got.levels
-        self._track_replay[ids] = got.replayed
+        self.race.track_id[ids] = got.ids
+        self.race.track_level[ids] = got.levels
+        self.race.track_replay[ids] = got.replayed
 
     def _check_start_trajectory(self, track: Track | None, name: str):
         return check_start_trajectory(self.config.start_trajectory, track, name)
@@ -522,14 +551,14 @@ class DroneRacingEnv(VectorEnv):
         self.physics_reset(ids, start)
         ta = self.track_batch
         target = course_index % ta.num_gates[ids]
-        self._steps[ids] = 0
-        self._course_index[ids] = course_index
-        self._start_index[ids] = course_index
-        self._gate_speed_sum[ids] = 0.0
+        self.race.steps[ids] = 0
+        self.race.course_index[ids] = course_index
+        self.race.start_index[ids] = course_index
+        self.race.gate_speed_sum[ids] = 0.0
         self.shaper.reset(ids)
-        self._last_action[ids] = 0.0
+        self.race.last_action[ids] = 0.0
         self.observer.reset(ids)
-        self._potential[ids] = progress_potential(
+        self.race.potential[ids] = progress_potential(
             start.position, ta.centers[ids, target], ta.normals[ids, target],
             self.config.reward.progress_mode,
         )
@@ -549,8 +578,8 @@ class DroneRacingEnv(VectorEnv):
             self._sensor_rng)
         readings = Readings(
             rows=rows, state=s, rotmat=rotmat, rpy=rpy, specific_force=specific_force,
-            gyro=gyro, course_index=self._course_index[rows], steps=self._steps[rows],
-            last_action=self._last_action[rows], track=self.track_batch,
+            gyro=gyro, course_index=self.race.course_index[rows], steps=self.race.steps[rows],
+            last_action=self.race.last_action[rows], track=self.track_batch,
             env_tracks=self.env_tracks, camera_rng=self._camera_rng)
         out = self._obs if ids is None else np.empty((ids.size, self.obs_dim), dtype=np.float32)
         self.observer.observe(readings, out)
@@ -582,8 +611,8 @@ class DroneRacingEnv(VectorEnv):
         return StateObserver(kind, self.max_steps).observe(Readings(
             rows=self._rows, state=s, rotmat=quat_to_rotmat(s.quaternion),
             rpy=quat_to_euler(s.quaternion), specific_force=self._specific_force,
-            gyro=s.angular_velocity, course_index=self._course_index, steps=self._steps,
-            last_action=self._last_action, track=self.track_batch, env_tracks=self.env_tracks,
+            gyro=s.angular_velocity, course_index=self.race.course_index, steps=self.race.steps,
+            last_action=self.race.last_action, track=self.track_batch, env_tracks=self.env_tracks,
             camera_rng=self._camera_rng), out)
 
     def privileged_observation(self) -> np.ndarray:

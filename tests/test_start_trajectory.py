@@ -37,7 +37,7 @@ def test_episodes_start_on_the_lap_with_its_state_and_the_gates_it_passed(lap):
     assert np.abs(state.velocity - vel[k]).max() < 0.2
     assert np.abs(np.abs(np.sum(state.quaternion * quat[k], axis=1)) - 1).max() < 1e-3
     passed = np.searchsorted(np.asarray(best.gate_times), times[k], side="right")
-    assert (env._course_index == passed).all()
+    assert (env.race.course_index == passed).all()
     assert len(set(passed.tolist())) == 3  # starts before each of the three gates
     assert np.linalg.norm(state.velocity, axis=1).max() > 10  # at speed, not from rest
 

@@ -77,9 +77,9 @@ def test_the_env_reports_replays_and_feeds_the_buffer():
         if done.any():
             assert not info["success"][done].any()
         restarted = np.flatnonzero(done)
-        new = env._track_replay[restarted]  # the envs that restarted, on their new tracks
+        new = env.race.track_replay[restarted]  # the envs that restarted, on their new tracks
         for i in restarted[new]:
-            assert (0, int(env._track_id[i])) in source.failed_tracks  # drawn after it
+            assert (0, int(env.race.track_id[i])) in source.failed_tracks  # drawn after it
         seen_replay |= bool(info["track_replay"].any())
     assert source.failed_tracks and seen_replay
 

@@ -255,7 +255,7 @@ def test_gate_pose_carries_the_gates_passage_directions_and_openings():
     assert same[L["gate0_rel_velocity"]].all()
     passed, targets = 0, set()
     for _ in range(400):
-        ahead = lookahead_gates(pose._course_index, ta.course_length, ta.num_gates, 3)[0]
+        ahead = lookahead_gates(pose.race.course_index, ta.course_length, ta.num_gates, 3)[0]
         targets.add(int(ahead[0]))
         rot = quat_to_rotmat(pose._state.quaternion)[0]
         np.testing.assert_allclose(obs[0, L["gate0_passage"]], rot.T @ axes[ahead[0]],
