@@ -80,3 +80,16 @@ def build_env(backend_cls: type, **kwargs: Any) -> DroneRacingEnv:
     if issubclass(backend_cls, DroneRacingEnv):
         return backend_cls(**kwargs)
     return DroneRacingEnv(physics=backend_cls, **kwargs)
+
+
+#: The modules of the built-in engine backends, which build their bodies from the drone file
+#: they are given (that file is their truth, not a label).
+ENGINE_MODULES = ("icarus.backends.mujoco", "icarus.backends.pybullet")
+
+
+def builds_its_drone(cls: type) -> bool:
+    """Whether backend class ``cls`` is (or extends) a built-in engine, so that the drone it
+    is built with is the drone it flies; False for a simulator with an airframe of its own
+    (its drone is only a label: the action scaling)."""
+    physics = getattr(cls, "physics_class", None) or cls
+    return any(k.__module__ in ENGINE_MODULES for k in getattr(physics, "__mro__", ()))
