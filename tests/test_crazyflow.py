@@ -184,6 +184,11 @@ def test_sysid_recovers_crazyflows_own_airframe(fitted_on_crazyflow):
         idle_accel, rel=0.05)
     np.testing.assert_allclose(fitted.drag_linear, drag, rtol=0.05)
     assert result.values["thrust_saturation"] < 0.9
+    # the reference of a described backend (icarus.sysid.quality): its own fit passes
+    from icarus.sysid.quality import judge_fit
+
+    verdict = judge_fit(result, label_is_truth=False)
+    assert verdict["ok"], verdict["reasons"]
 
 
 @pytest.mark.slow

@@ -64,6 +64,13 @@ def test_a_hidden_drone_is_recovered_within_5_percent(identified):
     assert result.residual_rms["gyro_x"] < 0.01 and result.residual_rms["specific_force_z"] < 0.05
 
 
+def test_a_drone_the_model_describes_gets_no_model_fit_warning(identified):
+    from icarus.sysid.quality import judge_fit
+
+    verdict = judge_fit(identified[2], label_is_truth=True)
+    assert verdict["ok"], verdict["reasons"]
+
+
 def test_the_fitted_model_flies_like_the_truth(identified):
     """Open-loop parity of the fitted drone against the hidden one: 2 cm, 10 mrad by 1 s."""
     truth, _, result = identified

@@ -154,18 +154,26 @@ def sysid(
     duration: Annotated[
         float, typer.Option(min=0.2, max=5.0, help="Excitation length, x the default ~70 s.")
     ] = 1.0,
+    backend_option: Annotated[
+        list[str] | None, typer.Option("--backend-option", help=BACKEND_OPTION_HELP)
+    ] = None,
 ) -> None:
     """Measure a backend's drone through the env API (or a flight log) and fit a drone file."""
     from ..drone import resolve_drone
     from ..evaluation import write_report
-    from ..registry import get_backend
+    from ..registry import builds_its_drone, get_backend
     from ..sysid import Recording, fit, fit_table, record_backend
+    from ..sysid.quality import excitation_warnings, judge_fit
 
     if (backend is None) == (log is None):
         raise IcarusUserError("give --backend NAME to fly an excitation, or --log FILE.csv "
                               "to fit a recorded flight (one of the two)")
     if out.suffix != ".toml":
         raise IcarusUserError(f"--out {out}: a drone file is a .toml file")
+    options = parse_backend_options(backend_option)
+    if options and log is not None:
+        raise IcarusUserError("--backend-option sets the flown backend's options; a fit from "
+                              "--log flies none (drop it, or give --backend)")
     truth_label = resolve_drone(drone)
     start = resolve_drone(guess) if guess else truth_label
     if physics_hz % control_hz:
@@ -177,13 +185,20 @@ def sysid(
     else:
         get_backend(backend)
         console.print(f"flying the excitation on {backend!r} ...", highlight=False)
-        rec = record_backend(backend, truth_label, start, physics_hz, control_hz, duration)
+        rec = record_backend(backend, truth_label, start, physics_hz, control_hz, duration,
+                             backend_options=options)
         source = f"backend {backend} (drone {truth_label.name})"
         if record is not None:
             rec.write_csv(record)
             console.print(f"flight log written to {record}")
+    # a simulator's (or a log's) label may sit below its airframe; an engine's is its truth
+    label_is_truth = log is None and builds_its_drone(get_backend(backend))
+    excitation = excitation_warnings(rec, truth_label.thrust_to_weight if log is None else None)
+    for line in excitation:
+        err_console.print(f"warning: {line}", highlight=False, markup=False, soft_wrap=True)
     console.print(f"fitting {rec.valid.sum()} control steps from {source} ...", highlight=False)
     result = fit(rec, start, progress=lambda line: console.print("  " + line, highlight=False))
+    model_fit = judge_fit(result, label_is_truth)
     table = Table("field", "fitted", "+- 1 std", "guess")
     for row in fit_table(result, start):
         table.add_row(row["field"], f"{row['fitted']:.5g}", f"{row['std']:.2g}",
@@ -191,11 +206,15 @@ def sysid(
     console.print(table)
     console.print("residual rms: " + ", ".join(f"{k} {v:.3g}" for k, v in
                                                 result.residual_rms.items()), highlight=False)
+    if not model_fit["ok"]:
+        err_console.print("warning: the drone model does not describe this flight: "
+                          + "; ".join(model_fit["reasons"]), highlight=False, markup=False,
+                          soft_wrap=True)
     out.write_text(result.drone.to_toml())
     console.print(f"fitted drone written to {out} (fly it with --drone {out})")
     if json_out is not None:
-        write_report({"source": source, "steps": int(rec.valid.sum()), **result.report()},
-                     json_out)
+        write_report({"source": source, "steps": int(rec.valid.sum()), **result.report(),
+                      "model_fit": model_fit, "excitation_warnings": excitation}, json_out)
     if plot is not None:
         from ..plotting import plot_sysid
 

@@ -210,13 +210,16 @@ def excite(env, guess: DroneParams, seconds_scale: float = 1.0) -> Recording:
 
 def record_backend(backend: str, drone: DroneParams, guess: DroneParams,
                    physics_hz: int = 500, control_hz: int = 50,
-                   seconds_scale: float = 1.0) -> Recording:
-    """Fly the excitation on ``backend`` built with ``drone`` (the guess only steers it)."""
+                   seconds_scale: float = 1.0,
+                   backend_options: dict[str, Any] | None = None) -> Recording:
+    """Fly the excitation on ``backend`` built with ``drone`` (the guess only steers it);
+    ``backend_options`` are the backend's ``[env] backend_options``."""
     from .. import make_env
 
     env = make_env(backend, SYSID_TRACK, num_envs=1, seed=0, drone=drone,
                    physics_hz=physics_hz, control_hz=control_hz, episode_time=3600.0,
-                   start_position_noise=0.0, start_yaw_noise=0.0)
+                   start_position_noise=0.0, start_yaw_noise=0.0,
+                   backend_options=dict(backend_options or {}))
     try:
         return excite(env, guess, seconds_scale)
     finally:
