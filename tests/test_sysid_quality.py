@@ -113,12 +113,15 @@ def test_backend_options_reach_sysids_backend(tmp_path):
 @pytest.mark.slow
 def test_sysid_warns_when_the_backend_has_aerodynamics_the_model_lacks(tmp_path):
     report = tmp_path / "aero.json"
-    result = runner.invoke(app, ["sysid", "--backend", "aero-mujoco", "--duration", "0.3",
+    result = runner.invoke(app, ["sysid", "--backend", "aero-mujoco", "--duration", "0.5",
                                  "--out", str(tmp_path / "f.toml"), "--json", str(report)])
     assert result.exit_code == 0, result.output
     assert "warning: the drone model does not describe this flight" in result.output
     model_fit = json.loads(report.read_text())["model_fit"]
-    assert not model_fit["ok"] and "specific_force_z" in model_fit["reasons"][0]
+    assert not model_fit["ok"]
+    # 0.21 and 0.38 m/s^2 against limits of 0.1 and 0.26 (icarus/sysid/quality.py)
+    assert "specific_force_y" in model_fit["reasons"][0]
+    assert "specific_force_z" in model_fit["reasons"][0]
 
 
 @pytest.mark.slow

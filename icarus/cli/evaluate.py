@@ -9,7 +9,7 @@ import typer
 
 from ..errors import IcarusUserError
 from .app import app, console, err_console
-from .options import DRONE_HELP, JsonReport
+from .options import BACKEND_OPTION_HELP, DRONE_HELP, JsonReport, parse_backend_options
 from .tables import print_report, print_track_analysis
 
 
@@ -80,6 +80,10 @@ def eval_cmd(
                                        "track: report the time lost per segment to it, and "
                                        "overlay it on --plot.")
     ] = None,
+    backend_option: Annotated[
+        list[str] | None, typer.Option("--backend-option", help=BACKEND_OPTION_HELP
+                                       + " Merged into [env] backend_options.")
+    ] = None,
 ) -> None:
     """Fly a policy for some episodes and report gates, success, crashes and lap times.
 
@@ -94,7 +98,8 @@ def eval_cmd(
 
     plan = plan_eval(policy, backend, track, episodes, seed, config, drone, episode_time,
                      random_start_gate, no_randomize, tracks, count, allow_seed_overlap,
-                     from_frames, optimal, allow_pickle, strict, quiet)
+                     from_frames, optimal, allow_pickle, strict, quiet,
+                     backend_options=parse_backend_options(backend_option))
     warned: set[str] = set()
 
     def warn_once(message: str) -> None:

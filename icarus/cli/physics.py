@@ -100,6 +100,11 @@ def check_backend(
     cls = get_backend(name)
     options = parse_backend_options(backend_option)
     drone_params = resolve_drone(drone or cls.default_drone or "racer")
+    # the backend's own drone named with --drone (the same file, or one with the same
+    # figures) is judged as when --drone is left out: one file, one exit status
+    own_drone = cls.default_drone is not None and (
+        resolve_drone(cls.default_drone).to_dict() == drone_params.to_dict())
+    drone_given = drone is not None and not own_drone
     names = list(only or REQUIRED_CHECKS)
     if parity and "parity" not in names:
         names.append("parity")
@@ -109,7 +114,7 @@ def check_backend(
     rows = []
     for check in names:  # printed as each check ends (some take seconds)
         result = run_check(name, check, drone_params, options)
-        rows += judge(cls, [result], drone_given=drone is not None).rows
+        rows += judge(cls, [result], drone_given=drone_given).rows
         declared = rows[-1][1]
         mark = "[green]PASS[/green]" if result.passed else "[red]FAIL[/red]"
         detail = f"  ({result.detail})" if result.detail else ""

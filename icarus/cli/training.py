@@ -11,7 +11,7 @@ from rich.table import Table
 
 from ..errors import IcarusUserError
 from .app import app, console, err_console
-from .options import DRONE_HELP
+from .options import BACKEND_OPTION_HELP, DRONE_HELP, parse_backend_options
 from .tables import print_report
 
 
@@ -43,6 +43,10 @@ def train(
     ] = None,
     drone: Annotated[str | None, typer.Option(help=DRONE_HELP + " Sets [env] drone.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar or table.")] = False,
+    backend_option: Annotated[
+        list[str] | None, typer.Option("--backend-option", help=BACKEND_OPTION_HELP
+                                       + " Merged into [env] backend_options.")
+    ] = None,
 ) -> None:
     """Train a pilot (PPO, or DAgger from a teacher with [train] method = "dagger"); the run
     directory gets config, TensorBoard logs, checkpoints, the final model and an
@@ -64,6 +68,11 @@ def train(
         run_config = load_resume_config(resume, config, {"drone": drone}, **flags)
     else:
         run_config = load_run_config(config, {"drone": drone}, **flags)
+    options = parse_backend_options(backend_option)
+    if options:  # key by key over the config's (and a resumed run's) [env] backend_options
+        env = run_config.env
+        run_config = run_config.model_copy(update={"env": env.model_copy(update={
+            "backend_options": {**env.backend_options, **options}})})
     t = run_config.train
     get_backend(t.backend)  # fail fast on names, before building anything
     if t.track != GENERATED:

@@ -69,11 +69,13 @@ def plan_eval(policy: str = "scripted", backend: str = "mujoco", track: str | No
               tracks: str | None = None, count: int = 1000, allow_seed_overlap: bool = False,
               from_frames: bool = False, optimal: Path | None = None,
               allow_pickle: bool = False, strict: bool = False,
-              quiet: bool = True) -> EvalPlan:
-    """Resolve an evaluation; names and files are checked before anything is built."""
+              quiet: bool = True, backend_options: dict[str, Any] | None = None) -> EvalPlan:
+    """Resolve an evaluation; names and files are checked before anything is built.
+    ``backend_options`` (``--backend-option``) are merged over the resolved ``[env]
+    backend_options``, key by key."""
     from ..files import read_toml
     from ..policies.loader import check_policy_spec, home_track, run_env_table
-    from ..registry import get_backend
+    from ..registry import builds_its_drone, get_backend
     from ..tracks import get_track
 
     backend_cls = get_backend(backend)  # fail fast on names, before building anything
@@ -89,6 +91,11 @@ def plan_eval(policy: str = "scripted", backend: str = "mujoco", track: str | No
             run_env[0] if run_env else {}) and (
             config is None or "drone" not in read_toml(config, "config").get("env", {})):
         drone = backend_cls.default_drone  # a simulator's own airframe, described by its file
+    drone_source = None  # where the drone flown comes from, when the backend gave none
+    if drone is None and not backend_cls.default_drone and not builds_its_drone(backend_cls) \
+            and (config is None or "drone" not in read_toml(config, "config").get("env", {})):
+        drone_source = (f"{policy}'s run" if run_env and "drone" in run_env[0]
+                        else "the default")
     if run_env is not None:
         # training aids (episodes that start along a lap or at a random gate), not
         # conditions to fly in: a report times laps from the start unless asked otherwise
@@ -98,6 +105,9 @@ def plan_eval(policy: str = "scripted", backend: str = "mujoco", track: str | No
         config, run_env[0] if run_env else None, drone=drone, episode_time=episode_time,
         random_start_gate=random_start_gate, randomize={} if no_randomize else None,
     )
+    if backend_options:
+        env_config = env_config.model_copy(update={"backend_options": {
+            **env_config.backend_options, **backend_options}})
     if from_frames:
         if env_config.observation != "deployable":
             raise IcarusUserError(
@@ -124,6 +134,11 @@ def plan_eval(policy: str = "scripted", backend: str = "mujoco", track: str | No
             f"time fraction of its episode; with --episode-time {episode_time:g} its "
             "clock runs differently, so it may not fly as it did in training (drop "
             "--episode-time to fly it with its own)")
+    if drone_source is not None:
+        warnings.append(
+            f"backend {backend!r} declares no default_drone and no --drone was given: it flies "
+            f"under drone {env_config.drone_name!r} ({drone_source}), which may not be its "
+            "airframe; give --drone FILE with the file that describes it (`icarus sysid`)")
     best = load_optimal(optimal, track_obj.name) if optimal is not None else None
     batch = min(MAX_BATCH, getattr(backend_cls, "max_envs", None) or MAX_BATCH)
     return EvalPlan(policy=policy, backend=backend, seed=seed, episodes=episodes,
