@@ -1,6 +1,7 @@
 """The transfer benchmark: a pilot trained on MuJoCo, flown on MuJoCo, PyBullet and crazyflow.
 
     python benchmarks/transfer.py RUN_DIR [RUN_DIR ...] [--episodes 100] [--seeds 100 200]
+                                  [--backend-option BACKEND KEY=VALUE ...]
 
 Each run directory is a pilot of `icarus train` (for example with
 configs/crazyflow-straight3.toml). It is flown without randomization, from the
@@ -29,7 +30,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 200])
     parser.add_argument("--backends", nargs="+", default=["mujoco", "pybullet", "crazyflow"])
+    parser.add_argument("--backend-option", nargs=2, action="append", default=[],
+                        metavar=("BACKEND", "KEY=VALUE"),
+                        help="an option of one backend (repeatable), merged over the run's "
+                             "[env] backend_options when that backend flies")
     args = parser.parse_args()
+    from icarus.cli.options import parse_backend_options
+
+    given: dict[str, list[str]] = {}
+    for name, pair in args.backend_option:
+        given.setdefault(name, []).append(pair)
+    options = {name: parse_backend_options(pairs) for name, pairs in given.items()}
 
     from icarus import make_env
     from icarus.bench import provenance
@@ -47,9 +58,13 @@ def main() -> None:
         track = config["train"]["track"]
         rows = {}
         for backend in args.backends:
+            table = dict(env_table)
+            if backend in options:
+                table["backend_options"] = {**table.get("backend_options", {}),
+                                            **options[backend]}
             for seed in args.seeds:
                 results = evaluate(
-                    lambda n, backend=backend, seed=seed, track=track, table=env_table: make_env(
+                    lambda n, backend=backend, seed=seed, track=track, table=table: make_env(
                         backend, track, num_envs=n, seed=seed, config=table),
                     lambda env, run=run: load_policy(str(run), env, warn=lambda m: None),
                     episodes=args.episodes, seed=seed)
