@@ -27,8 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def fly(course: str, policy: str, episodes: int, seed: int, frames: bool = False) -> dict:
     from icarus import make_env
-    from icarus.evaluation import env_config_from
-    from icarus.evaluation import evaluate, summarize
+    from icarus.evaluation import env_config_from, evaluate, summarize
     from icarus.policies.loader import load_policy, run_env_table
 
     run_env = run_env_table(policy)
