@@ -58,3 +58,20 @@ def test_no_long_module_without_a_reason():
             long.append(f"{name} ({len(lines)} lines)")
     assert not long, ("modules over 500 lines without a 'Why this module is long' note in "
                       f"their docstring: {long}")
+
+
+def test_every_package_folder_is_installed():
+    """pyproject.toml lists packages by name: a new folder missing there imports in an
+    editable checkout and is absent from a wheel."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])
+    prefix = {"icarus": "icarus", "backends": "icarus.backends",
+              "policies": "icarus.policies", "curriculum": "icarus.curriculum"}
+    found = set()
+    for folder in FOLDERS:
+        for init in (ROOT / folder).rglob("__init__.py"):
+            parts = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join([prefix[folder], *parts]))
+    assert not found - listed, f"packages missing from pyproject.toml: {sorted(found - listed)}"
