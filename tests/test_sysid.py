@@ -42,6 +42,7 @@ def identified():
     return truth, rec, fit(rec, RACER)
 
 
+@pytest.mark.slow  # the shared fit takes about 75 s
 def test_a_hidden_drone_is_recovered_within_5_percent(identified):
     truth, _, result = identified
     fitted, dt = result.drone, 1.0 / 500
@@ -64,6 +65,7 @@ def test_a_hidden_drone_is_recovered_within_5_percent(identified):
     assert result.residual_rms["gyro_x"] < 0.01 and result.residual_rms["specific_force_z"] < 0.05
 
 
+@pytest.mark.slow  # the shared fit takes about 75 s
 def test_a_drone_the_model_describes_gets_no_model_fit_warning(identified):
     from icarus.sysid.quality import judge_fit
 
@@ -71,6 +73,7 @@ def test_a_drone_the_model_describes_gets_no_model_fit_warning(identified):
     assert verdict["ok"], verdict["reasons"]
 
 
+@pytest.mark.slow  # the shared fit takes about 75 s
 def test_the_fitted_model_flies_like_the_truth(identified):
     """Open-loop parity of the fitted drone against the hidden one: 2 cm, 10 mrad by 1 s."""
     truth, _, result = identified
@@ -82,6 +85,7 @@ def test_the_fitted_model_flies_like_the_truth(identified):
     assert ok, problems
 
 
+@pytest.mark.slow  # the shared fit takes about 75 s
 def test_a_flight_log_round_trips_and_fits_the_same(identified, tmp_path):
     _, rec, result = identified
     path = tmp_path / "flight.csv"
@@ -107,6 +111,7 @@ def test_bad_logs_are_one_line_errors(tmp_path):
     assert "--backend" in str(result.exception) and "--log" in str(result.exception)
 
 
+@pytest.mark.slow  # the shared fit takes about 75 s
 def test_cli_writes_a_drone_file_that_loads_with_drone(identified, tmp_path):
     _, rec, _ = identified
     log = tmp_path / "flight.csv"
