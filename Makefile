@@ -17,11 +17,12 @@ $(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 
 setup: $(BIN)/icarus
 
-# The main job: train a PPO pilot briefly (300k steps, under a minute on 2 cores) on MuJoCo,
+# The main job: train a PPO pilot on straight-3 with the 1 M-step benchmark's recipe on MuJoCo
+# (a 300k-step run no longer finishes a lap from the start since gates have a body to clip),
 # evaluate it, then fly the shipped pretrained pilot (the 1 M-step straight-3 benchmark run).
 demo: setup
 	rm -rf out/demo-run
-	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 300000 --seed 0 --out out/demo-run --eval-episodes 20
+	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 1000000 --seed 0 --out out/demo-run --eval-episodes 20
 	$(BIN)/icarus eval --policy out/demo-run --backend mujoco --track straight-3 --episodes 20 --seed 0 --json out/eval-demo-run.json
 	$(BIN)/icarus eval --policy pretrained --backend mujoco --track straight-3 --episodes 100 --seed 0 --json out/eval-pretrained.json
 
