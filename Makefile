@@ -18,7 +18,7 @@ $(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 setup: $(BIN)/icarus
 
 # The main job: train a PPO pilot on straight-3 with the 1 M-step benchmark's recipe on MuJoCo
-# (a 300k-step run no longer finishes a lap from the start since gates have a body to clip),
+# (a 300k-step run, flown from the track's start, hit the ground after the first gate),
 # evaluate it, then fly the shipped pretrained pilot (the 1 M-step straight-3 benchmark run).
 demo: setup
 	rm -rf out/demo-run
