@@ -31,7 +31,6 @@ component and the config live in their own modules.
 
 from __future__ import annotations
 
-import math
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -51,7 +50,7 @@ from .observation import (
     layout_of,
 )
 from .observers import Readings, StateObserver, make_observer
-from .physics import PhysicsSpec
+from .physics import PhysicsSpec, native_step_count
 from .race import CRASH_CAUSES, CRASH_NONE, crash_cause, gate_events
 from .race_state import RaceState, StepEvents
 from .reward import RewardShaper, progress_potential
@@ -206,19 +205,15 @@ class DroneRacingEnv(VectorEnv):
         from the control clock. Call it once per ``physics_step``."""
         if self.native_hz is None:
             return self.substeps
-        ratio = self.native_hz / self.config.control_hz
         k = self._native_period
         self._native_period += 1
-        return int(math.floor((k + 1) * ratio + 1e-9) - math.floor(k * ratio + 1e-9))
+        return native_step_count(k, self.native_hz, self.config.control_hz)
 
     def drone_dynamics(self) -> DroneDynamics:
         """The shared drone model for an engine backend: one instance for every drone,
         reading ``self.drone_batch`` (the per-env figures, randomized per episode) at the
-        physics rate. Engine backends call it in ``physics_init``."""
-        max_latency = (self.config.randomize.max_latency(self.drone) if self.randomized
-                       else 0.0)
-        return DroneDynamics(self.drone, self.num_envs, self.physics_dt, self.drone_batch,
-                             max_latency)
+        physics rate. Engine backends of the subclass form call it in ``physics_init``."""
+        return self.physics_spec().drone_dynamics()
 
     # --- gymnasium API ----------------------------------------------------------------
 

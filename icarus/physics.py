@@ -127,10 +127,16 @@ class Physics(ABC):
         the spec's substeps."""
         if self.native_hz is None:
             return self.spec.substeps
-        ratio = self.native_hz / self.spec.control_hz
         k = self._native_period
         self._native_period += 1
-        return int(math.floor((k + 1) * ratio + 1e-9) - math.floor(k * ratio + 1e-9))
+        return native_step_count(k, self.native_hz, self.spec.control_hz)
+
+
+def native_step_count(period: int, native_hz: float, control_hz: float) -> int:
+    """The simulator's own steps in control period ``period``: ``floor((k + 1) r) -
+    floor(k r)`` with ``r = native_hz / control_hz`` (see ``Physics.native_steps``)."""
+    ratio = native_hz / control_hz
+    return int(math.floor((period + 1) * ratio + 1e-9) - math.floor(period * ratio + 1e-9))
 
 
 def is_physics_class(obj: Any) -> bool:
