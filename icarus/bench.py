@@ -297,7 +297,7 @@ def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> d
 def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
               rates: tuple[tuple[int, int], ...] = RATES, sb3: bool = True,
               min_time: float = 0.3, repeats: int = 3, drone: DroneParams = RACER,
-              drone_cost: bool = True,
+              drone_cost: bool = True, learner: bool = True,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """All stepping figures for ``backends``, then the SB3 figure; the JSON of `icarus bench`."""
     results = []
@@ -332,6 +332,16 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
             progress(f"sb3 ppo   {s['backend']} {s['env_steps_per_s']:,.0f} env-steps/s "
                      f"(previous defaults {s['baseline_env_steps_per_s']:,.0f}), null env "
                      f"{s['null_env_steps_per_s']:,.0f} ({100 * s['ratio']:.0f} %)")
+    if learner:
+        from .learner_bench import bench_learner
+
+        report["learner"] = lrn = bench_learner(repeats=repeats)
+        if progress:
+            progress(f"learner   {lrn['learner']} {lrn['net_arch']} {lrn['backend']} "
+                     f"{lrn['env_steps_per_s']:,.0f} env-steps/s (sb3 at 7e78d94's defaults "
+                     f"{lrn['baseline_env_steps_per_s']:,.0f}: {lrn['speedup']:.2f}x), null "
+                     f"env {lrn['null_env_steps_per_s']:,.0f}, env "
+                     f"{100 * lrn['env_time_share']:.0f} % of an iteration")
     report["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return report
 
@@ -369,6 +379,12 @@ def targets(report: dict[str, Any]) -> list[tuple[str, float | None, float, bool
             r = report["sb3"]["speedup"]
             out.append(("sb3 ppo, today's defaults vs the previous (1 thread, float32)", r,
                         2.0, r >= 2.0))
+    if "learner" in report:
+        r = report["learner"]["speedup"]
+        out.append(("default learner vs sb3 ppo at 7e78d94's defaults", r, 3.0, r >= 3.0))
+        share = report["learner"]["env_time_share"]
+        out.append(("env share of a default-learner iteration (a fraction, at most)", share, 0.2,
+                    share <= 0.2))
     return out
 
 

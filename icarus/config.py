@@ -34,6 +34,11 @@ class TrainConfig(BaseModel):
         "ppo", description="'ppo': reinforcement learning (SB3 PPO); 'dagger': distil the "
         "state-based teacher of [distill] into a pilot of this env's observation "
         "(icarus.training.distill).")
+    learner: Literal["sbx", "sb3"] = Field(
+        "sbx", description="The PPO implementation: 'sbx' (SBX's JAX PPO with a fused "
+        "rollout and update, icarus.policies.sbx) or 'sb3' (stable-baselines3's torch PPO, "
+        "which trained every shipped pilot). Both read the same recipe; a resumed run "
+        "keeps the learner its checkpoint was written by (docs/training.md).")
     backend: str = Field("mujoco", description="Physics backend (see `icarus backends`).")
     track: str = Field(
         "straight-3",
@@ -84,8 +89,10 @@ class TrainConfig(BaseModel):
         "saturated pilot cannot learn to ease off; this cost pulls the mean back (0: off).",
     )
     net_arch: list[int] = Field(
-        default_factory=lambda: [256, 256],
-        min_length=1, max_length=8, description="Hidden layer sizes of policy and value MLPs.",
+        default_factory=lambda: [128, 128],
+        min_length=1, max_length=8, description="Hidden layer sizes of policy and value MLPs "
+        "(every shipped pilot has [256, 256], the default before the sbx learner; "
+        "docs/results.md, 'A faster learner', measures the two).",
     )
     activation: Literal["tanh", "relu"] = Field("tanh", description="Hidden activation.")
     normalize_obs: bool = Field(
@@ -103,6 +110,18 @@ class TrainConfig(BaseModel):
     torch_threads: int = Field(
         2, ge=0, le=256, description="Torch CPU threads (0: torch's default). Benchmark "
         "configs that must reproduce bit for bit pin 1 (their recorded runs used 1)."
+    )
+    overlap_update: bool = Field(
+        True, description="The sbx learner (sb3 ignores it): run each rollout's update "
+        "while the next rollout is collected, acting one update behind (PPO's ratios "
+        "use the acting policy's log-probabilities, so the loss stays correct); the "
+        "update runs on a second XLA host device with one thread, the env and the acting "
+        "network on the other core (icarus.training.threads). Measured in "
+        "docs/results.md, 'A faster learner'.")
+    jax_threads: int = Field(
+        0, ge=0, le=1, description="CPU threads of the sbx learner's XLA programs (0: "
+        "XLA's default, every core; 1: one thread, for a training that shares the cores "
+        "with another job). Set before JAX starts: the first training of a process decides."
     )
     precision: Literal["auto", "float32", "bfloat16"] = Field(
         "auto", description="Arithmetic of the policy's hidden layers: 'bfloat16' (CPU "

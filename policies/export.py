@@ -199,25 +199,18 @@ def export_onnx(run: Path, out: Path, drone: str | dict = "racer",
 
 def export_pilot(model_path: Path, vecnormalize_path: Path | None, out: Path,
                  meta: dict[str, Any] | None = None) -> Path:
-    """Write the actor of a PPO model and its observation statistics as a small ``.npz``."""
-    import torch
-    from stable_baselines3 import PPO
-
+    """Write the actor of a PPO model (either learner) and its observation statistics as a
+    small ``.npz``."""
+    from .learners import actor_layers, load_model
     from .pilots import ObsNormalizer
 
-    model = PPO.load(str(model_path), device="cpu")
-    policy = model.policy
-    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
-    linears.append(policy.action_net)
-    activation = "tanh" if any(
-        isinstance(m, torch.nn.Tanh) for m in policy.mlp_extractor.policy_net
-    ) else "relu"
-    arrays = linear_arrays(linears)
+    layers, activation, tanh_mean = actor_layers(load_model(model_path))
+    arrays: dict[str, np.ndarray] = {}
+    for i, (weight, bias) in enumerate(layers):
+        arrays[f"w{i}"], arrays[f"b{i}"] = weight, bias
     norm = ObsNormalizer.from_file(vecnormalize_path)
-    from .sb3.ppo import TanhMeanMixin
-
-    info = {"layers": len(linears), "activation": activation, **(meta or {})}
-    if isinstance(policy, TanhMeanMixin):
+    info = {"layers": len(layers), "activation": activation, **(meta or {})}
+    if tanh_mean:
         info["output"] = "tanh"  # the mean is tanh of the last layer
     info["normalized_obs"] = norm.mean is not None
     if norm.mean is not None:

@@ -238,6 +238,9 @@ def bench(
         list[int] | None, typer.Option(help="Drone counts (repeatable; default 1 16 64 256).")
     ] = None,
     sb3: Annotated[bool, typer.Option(help="Also time SB3 PPO end to end.")] = True,
+    learner: Annotated[bool, typer.Option(
+        help="Also time the default learner end to end against SB3 PPO at 7e78d94's "
+             "defaults and on a null env.")] = True,
     repeats: Annotated[int, typer.Option(min=1, max=50, help="Timed repeats (median).")] = 3,
     min_time: Annotated[
         float, typer.Option(min=0.01, max=60, help="Seconds per timed repeat.")
@@ -263,7 +266,7 @@ def bench(
     if any(n < 1 for n in counts):
         raise IcarusUserError(f"--num-envs must be >= 1, got {list(counts)}")
     report = run_bench(names, counts, sb3=sb3, min_time=min_time, repeats=repeats,
-                       drone=drone_params, drone_cost=drone_cost,
+                       drone=drone_params, drone_cost=drone_cost, learner=learner,
                        progress=lambda line: console.print(line, highlight=False))
     report.update(provenance())
     console.print(f"peak memory {report['peak_memory_mb']:.0f} MB")

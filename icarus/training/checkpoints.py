@@ -316,14 +316,21 @@ def checkpoint_problem(folder: Path, normalized: bool = True) -> str | None:
     """Why the PPO checkpoint in ``folder`` cannot be resumed from (naming the file), or None.
 
     Checks without loading the model: ``state.json`` parses with an integer step count,
-    ``model.zip`` is a zip whose members pass their CRCs and holds SB3's ``data`` and
-    ``policy.pth``, ``vecnormalize.pkl`` (required when the run normalizes) unpickles to
-    statistics. The pickle is the run's own, the same file resume loads anyway.
+    ``model.zip`` is a zip whose members pass their CRCs and holds SB3's ``data`` and the
+    policy (``policy.pth`` from the sb3 learner, the pickled policy from sbx),
+    ``vecnormalize.pkl`` (required when the run normalizes) unpickles to statistics. The
+    pickle is the run's own, the same file resume loads anyway.
     """
-    problem = _state_problem(folder) or _zip_problem(folder / "model.zip", {"data", "policy.pth"},
+    problem = _state_problem(folder) or _zip_problem(folder / "model.zip", {"data"},
                                                      json_member="data")
     if problem:
         return problem
+    from ..policies.learners import learner_of
+
+    try:
+        learner_of(folder / "model.zip")  # SB3's holds policy.pth, SBX's its pickled policy
+    except IcarusUserError as exc:
+        return f"model.zip is incomplete ({exc})"
     vn = folder / "vecnormalize.pkl"
     if vn.is_file():
         try:

@@ -52,17 +52,15 @@ def _check_recipe(config: RunConfig, track: str) -> None:
 def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = False,
           callbacks: list[BaseCallback] | None = None) -> Run:
     """Train (or continue, with ``resume``) the run in ``out``; returns the finished run."""
-    import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
     from ..curriculum.callback import CurriculumCallback
-    from ..policies.sb3.ppo import build_ppo, install_schedule, resume_overrides
+    from ..policies.learners import build_model, learner_of, load_model
+    from ..policies.sb3.ppo import install_schedule, resume_overrides
+    from .threads import apply_thread_policy
 
     t, cur = config.train, config.curriculum
-    if t.torch_threads:
-        torch.set_num_threads(t.torch_threads)
     run = Run(config=config, out=out)
     state: dict[str, Any] = {}
     checkpoint: Path | None = None
@@ -103,9 +101,14 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
         # The action space follows this session's [train] action_bound_cost (raw actions
         # in a wider box, or [-1, 1]); the network is the same either way.
         # The PPO settings are this session's too (a changed gamma or n_epochs applies).
-        model = PPO.load(str(checkpoint / "model.zip"), env=venv, device="cpu",
-                         custom_objects={"action_space": venv.action_space,
-                                         **resume_overrides(t)})
+        # with the learner that wrote the checkpoint, whatever [train] learner says now
+        learner = learner_of(checkpoint / "model.zip")
+        apply_thread_policy(t, learner)
+        model = load_model(checkpoint / "model.zip", env=venv,
+                           custom_objects={"action_space": venv.action_space,
+                                           **resume_overrides(t)})
+        if learner == "sbx":
+            model.overlap = t.overlap_update
         # load() re-seeds torch and the env with the run's seed; continue with fresh streams
         # instead of replaying the first rollout's noise.
         model.set_random_seed(t.seed + int(model.num_timesteps))
@@ -113,7 +116,8 @@ def train(config: RunConfig, out: Path, resume: bool = False, quiet: bool = Fals
                          curriculum.lr_factor if curriculum else 1.0)
     else:
         actor_dim = run.venv.get_attr("obs_dim")[0] if t.critic == "privileged" else None
-        model = build_ppo(venv, t, actor_dim=actor_dim)
+        apply_thread_policy(t, t.learner)
+        model = build_model(venv, t, actor_dim=actor_dim)
     run.model = model
     # SB3's CSV writer truncates progress.csv: keep the earlier sessions' rows aside and
     # merge them back in front when this session ends.

@@ -11,12 +11,13 @@ from ..pilots import ObsNormalizer
 
 
 class SB3Pilot:
-    """A saved PPO model (``.zip``) and its observation statistics, deterministic."""
+    """A saved PPO model (``.zip``, either learner: SB3's algorithm API) and its observation
+    statistics, deterministic."""
 
     def __init__(self, model_path: Path, vecnormalize_path: Path | None):
-        from stable_baselines3 import PPO
+        from ..learners import load_model
 
-        self.model = PPO.load(str(model_path), device="cpu")
+        self.model = load_model(Path(model_path))
         self.normalize = ObsNormalizer.from_file(vecnormalize_path)
         self.name = str(model_path)
 
