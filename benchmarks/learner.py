@@ -32,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RECIPES = {"straight-3": ("configs/straight3.toml", "straight-3"),
            "circle-8": ("configs/circle8.toml", "circle-8")}
-PINS = ("torch_threads", "precision", "learner")
+PINS = ("torch_threads", "precision", "learner", "net_arch")
 #: ``sb3``: the learner and network every shipped pilot was trained with; ``default``:
 #: ``TrainConfig()`` as it stands; ``serial``: the default without the overlapped update
 VARIANTS = {"default": {},
@@ -48,7 +48,7 @@ def _config(course: str, variant: str, seed: int, steps: int, early: int) -> dic
 
     data = tomllib.loads((ROOT / RECIPES[course][0]).read_text())
     train = data.setdefault("train", {})
-    for name in PINS:  # each learner at its own defaults
+    for name in PINS:  # each learner at its own defaults (the recipes pin the sb3 ones)
         train.pop(name, None)
     train.update(VARIANTS[variant], steps=steps, seed=seed, checkpoint_every=early,
                  keep_checkpoints=1000, eval_episodes=0)

@@ -25,10 +25,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
 
 from .drone import AIGP, RACER, DroneParams
-from .observation import OBS_DIM
+from .learner_bench import NullVecEnv
 
 NUM_ENVS = (1, 16, 64, 256)
 RATES = ((500, 50), (240, 30))  # (physics_hz, control_hz): defaults, gym-pybullet-drones'
@@ -190,43 +189,6 @@ def bench_drone_cost(backend: str = "mujoco", num_envs: int = 256, drone: DroneP
         "ideal_env_steps_per_s": ideal_rate, "full_env_steps_per_s": full_rate,
         "cost_ratio": ideal_rate / full_rate,  # full step time / ideal step time
     }
-
-
-class NullVecEnv(VecEnv):
-    """An SB3 VecEnv with the racing spaces whose step costs nothing."""
-
-    def __init__(self, num_envs: int) -> None:
-        obs_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
-        act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-        super().__init__(num_envs, obs_space, act_space)
-        self._obs = np.zeros((num_envs, OBS_DIM), np.float32)
-        self._reward = np.zeros(num_envs, np.float32)
-        self._done = np.zeros(num_envs, bool)
-        self._infos = [{} for _ in range(num_envs)]
-
-    def reset(self):
-        return self._obs
-
-    def step_async(self, actions):
-        pass
-
-    def step_wait(self):
-        return self._obs, self._reward, self._done, self._infos
-
-    def close(self):
-        pass
-
-    def get_attr(self, attr_name, indices=None):
-        return [None] * self.num_envs
-
-    def set_attr(self, attr_name, value, indices=None):
-        pass
-
-    def env_method(self, method_name, *args, indices=None, **kwargs):
-        return [None] * self.num_envs
-
-    def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False] * self.num_envs
 
 
 def bench_sb3(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) -> dict[str, Any]:

@@ -17,6 +17,50 @@ import statistics
 import time
 from typing import Any
 
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from .observation import OBS_DIM
+
+
+class NullVecEnv(VecEnv):
+    """An SB3 VecEnv with the racing spaces whose step costs nothing."""
+
+    def __init__(self, num_envs: int) -> None:
+        obs_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        act_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        super().__init__(num_envs, obs_space, act_space)
+        self._obs = np.zeros((num_envs, OBS_DIM), np.float32)
+        self._reward = np.zeros(num_envs, np.float32)
+        self._done = np.zeros(num_envs, bool)
+        self._infos = [{} for _ in range(num_envs)]
+
+    def reset(self):
+        return self._obs
+
+    def step_async(self, actions):
+        pass
+
+    def step_wait(self):
+        return self._obs, self._reward, self._done, self._infos
+
+    def close(self):
+        pass
+
+    def get_attr(self, attr_name, indices=None):
+        return [None] * self.num_envs
+
+    def set_attr(self, attr_name, value, indices=None):
+        pass
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        return [None] * self.num_envs
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * self.num_envs
+
+
 #: SB3's PPO as the default training ran it at commit 7e78d94
 BASELINE = {"learner": "sb3", "torch_threads": 1, "precision": "float32",
             "net_arch": [256, 256], "n_epochs": 5, "batch_size": 4096, "n_steps": 64}
@@ -28,7 +72,6 @@ def bench_learner(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) 
     from stable_baselines3.common.vec_env import VecNormalize
 
     from . import make_env
-    from .bench import NullVecEnv
     from .config import TrainConfig
     from .policies.learners import build_model
     from .policies.sb3.vecenv import RaceVecEnv

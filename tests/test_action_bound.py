@@ -63,9 +63,9 @@ def test_a_run_resumes_with_an_action_bound_cost(tmp_path: Path):
     result = runner.invoke(app, ["train", "--resume", str(out), "--config", str(overlay),
                                  "--steps", "2048", "--quiet"], catch_exceptions=False)
     assert result.exit_code == 0, result.output
-    from stable_baselines3 import PPO
+    from icarus.policies.learners import load_model
 
-    model = PPO.load(str(out / "final" / "model.zip"), device="cpu")
+    model = load_model(out / "final" / "model.zip")
     assert model.action_space.high.max() == RAW_ACTION_BOUND
     rows = list(csv.DictReader((out / "tb" / "progress.csv").open()))
     logged = [float(r["reward/action_bound"]) for r in rows if r.get("reward/action_bound")]
@@ -115,7 +115,9 @@ def test_a_tanh_mean_policy_keeps_its_mean_inside_the_bound_and_exports(tmp_path
     from icarus.policies.pilots import NumpyPilot
 
     config = tmp_path / "tiny.toml"
-    config.write_text(tiny_config(keep_checkpoints=1, eval_episodes=0, action_mean="tanh"))
+    # the sb3 learner: the test scales its torch head (test_sbx_learner covers sbx's tanh)
+    config.write_text(tiny_config(keep_checkpoints=1, eval_episodes=0, action_mean="tanh",
+                                  learner="sb3"))
     out = tmp_path / "run"
     result = CliRunner().invoke(app, ["train", "--steps", "1024", "--out", str(out),
                                       "--config", str(config), "--quiet"],

@@ -11,7 +11,8 @@ def test_bench_writes_valid_json(tmp_path):
     out, png = tmp_path / "bench.json", tmp_path / "scaling.png"
     result = CliRunner().invoke(app, [
         "bench", "--backend", "mujoco", "--num-envs", "1", "--num-envs", "4", "--no-sb3",
-        "--repeats", "1", "--min-time", "0.01", "--json", str(out), "--plot", str(png)])
+        "--no-learner", "--repeats", "1", "--min-time", "0.01", "--json", str(out),
+        "--plot", str(png)])
     assert result.exit_code == 0, result.stdout
     report = json.loads(out.read_text())
     assert {"cpu", "cores", "python"} <= set(report["machine"])
@@ -37,7 +38,8 @@ def test_bench_flies_the_given_drone(tmp_path):
 
     out = tmp_path / "bench.json"
     result = CliRunner().invoke(app, [
-        "bench", "--backend", "pybullet", "--num-envs", "1", "--no-sb3", "--no-drone-cost",
+        "bench", "--backend", "pybullet", "--num-envs", "1", "--no-sb3", "--no-learner",
+        "--no-drone-cost",
         "--drone", "crazyflie", "--repeats", "1", "--min-time", "0.01", "--json", str(out)])
     assert result.exit_code == 0, result.stdout
     report = json.loads(out.read_text())

@@ -139,10 +139,10 @@ def test_an_asymmetric_actor_critic_trains_and_exports_the_actor_alone(tmp_path)
         meta = json.loads(str(data["meta"]))
         assert data["w0"].shape[1] == DEPLOYABLE_DIM and data["obs_mean"].shape == (62,)
     assert meta["observation"] == "deployable" and meta["obs_dim"] == DEPLOYABLE_DIM
-    from stable_baselines3 import PPO
+    from icarus.policies.learners import load_model
 
-    model = PPO.load(str(out / "final" / "model.zip"))
-    critic_inputs = model.policy.mlp_extractor.value_net[0].in_features
-    assert critic_inputs == DEPLOYABLE_DIM + 39 + 1  # + the mass draw
+    model = load_model(out / "final" / "model.zip")
+    # the critic's row: the deployable observation, the 39-D state, the mass draw
+    assert model.observation_space.shape[0] == DEPLOYABLE_DIM + 39 + 1
     report = json.loads((out / "eval.json").read_text())
     assert report["episodes"] == 2

@@ -62,21 +62,19 @@ def test_weights_export_records_the_interface_and_loads_without_pickle(run, tmp_
 
 def test_onnx_matches_the_torch_policy(run, tmp_path):
     import onnxruntime
-    import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from icarus.policies.learners import load_model
 
     out = tmp_path / "pilot.onnx"
     _invoke("export", str(run), "--format", "onnx", "--out", str(out))
-    model = PPO.load(str(run / "final" / "model.zip"), device="cpu")
+    model = load_model(run / "final" / "model.zip")
     with (run / "final" / "vecnormalize.pkl").open("rb") as f:
         stats: VecNormalize = pickle.load(f)
     obs = np.random.default_rng(0).normal(0.0, 4.0, (4096, 39)).astype(np.float32)
     normalized = np.clip((obs - stats.obs_rms.mean) / np.sqrt(stats.obs_rms.var + stats.epsilon),
                          -stats.clip_obs, stats.clip_obs).astype(np.float32)
-    with torch.no_grad():
-        dist = model.policy.get_distribution(torch.from_numpy(normalized))
-        expected = np.clip(dist.mode().numpy(), -1.0, 1.0)
+    expected = np.clip(model.predict(normalized, deterministic=True)[0], -1.0, 1.0)
     session = onnxruntime.InferenceSession(str(out))
     got = session.run(["action"], {"obs": obs})[0]
     assert got.shape == (4096, 4)

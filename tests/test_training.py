@@ -100,11 +100,16 @@ def test_resume_continues_step_count_and_curriculum(short_run: Path, tmp_path: P
 
 
 def test_optimizer_and_normalization_survive_resume(short_run: Path) -> None:
-    from stable_baselines3 import PPO
+    from icarus.policies.learners import learner_of, load_model
 
-    model = PPO.load(str(short_run / "final" / "model.zip"), device="cpu")
-    state = model.policy.optimizer.state_dict()["state"]
-    assert state and all(int(s["step"]) > 0 for s in state.values()), "optimizer state not saved"
+    model = load_model(short_run / "final" / "model.zip")
+    if learner_of(short_run / "final" / "model.zip") == "sbx":
+        adam = model.policy.opt_state[1]  # (the clip's empty state, Adam's) of the chain
+        assert int(adam.count) > 0, "optimizer state not saved"
+    else:
+        state = model.policy.optimizer.state_dict()["state"]
+        assert state and all(int(s["step"]) > 0 for s in state.values()), \
+            "optimizer state not saved"
     import pickle
 
     with (short_run / "final" / "vecnormalize.pkl").open("rb") as f:
@@ -250,7 +255,7 @@ def test_a_resumed_run_trains_with_its_new_ppo_settings(short_run: Path, tmp_pat
     epochs or the entropy bonus must train with them (the run's config.toml says so)."""
     import shutil
 
-    from stable_baselines3 import PPO
+    from icarus.policies.learners import load_model
 
     run = tmp_path / "run"
     shutil.copytree(short_run, run)
@@ -259,7 +264,7 @@ def test_a_resumed_run_trains_with_its_new_ppo_settings(short_run: Path, tmp_pat
                      "clip_range = 0.1\n")
     _invoke("train", "--resume", str(run), "--config", str(extra), "--steps", "4000",
             "--quiet")
-    model = PPO.load(str(run / "final" / "model.zip"), device="cpu")
+    model = load_model(run / "final" / "model.zip")
     assert (model.gamma, model.n_epochs, model.ent_coef) == (0.995, 3, 0.01)
     assert model.clip_range(1.0) == pytest.approx(0.1)
     assert load_run_config(run / "config.toml").train.gamma == 0.995
@@ -283,12 +288,15 @@ def test_a_resume_that_changes_the_network_is_refused(short_run: Path, tmp_path:
                                       "--quiet"])
     assert isinstance(result.exception, IcarusUserError)
     message = str(result.exception)
-    assert "net_arch = [32, 32]" in message and "[256, 256]" in message and "--out" in message
+    from icarus.config import TrainConfig
+
+    own = str(TrainConfig().net_arch)  # the run trained with the default network
+    assert "net_arch = [32, 32]" in message and own in message and "--out" in message
     assert (run / "config.toml").read_text() == before  # nothing of the run was touched
     extra.write_text('[env]\nobservation = "gate_frame"\n')  # same size, other meaning
     result = CliRunner().invoke(app, ["train", "--resume", str(run), "--config", str(extra),
                                       "--quiet"])
     assert isinstance(result.exception, IcarusUserError)
     assert "[env] observation = 'gate_frame'" in str(result.exception)
-    extra.write_text("[train]\nnet_arch = [256, 256]\n")  # the run's own value: no change
-    assert list(load_resume_config(run, extra).train.net_arch) == [256, 256]
+    extra.write_text(f"[train]\nnet_arch = {own}\n")  # the run's own value: no change
+    assert list(load_resume_config(run, extra).train.net_arch) == TrainConfig().net_arch

@@ -179,7 +179,8 @@ class SbxPPO(_SbxPPO):
             self.key = self.policy.build(self.key)
             self.policy.opt_state = _optimizer(self.max_grad_norm).init(self.policy.params)
         self.rollout_buffer = RolloutArrays(self.n_steps, self.n_envs, obs_dim, act_dim)
-        self.clip_range_schedule = FloatSchedule(self.clip_range)
+        # as SB3's PPO: the clip range is a schedule of the progress remaining
+        self.clip_range = FloatSchedule(self.clip_range)
         self._compile()
 
     def _compile(self) -> None:
@@ -248,7 +249,7 @@ class SbxPPO(_SbxPPO):
         self._finish_update()  # an overlapped update of the rollout before: apply it now
         policy = self.policy
         lr = float(self.lr_schedule(self._current_progress_remaining))
-        clip_range = float(self.clip_range_schedule(self._current_progress_remaining))
+        clip_range = float(self.clip_range(self._current_progress_remaining))
         self.key, update_key = jax.random.split(self.key)
         # dispatched asynchronously: XLA runs it while Python goes on
         params, opt_state, data = policy.params, policy.opt_state, self._update_data()
