@@ -76,8 +76,11 @@ def bench_learner(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) 
     from .policies.learners import build_model
     from .policies.sb3.vecenv import RaceVecEnv
 
+    from .training.threads import apply_thread_policy
+
     default = TrainConfig()
     baseline = TrainConfig(**BASELINE)
+    apply_thread_policy(default, default.learner)  # XLA's flags, before JAX starts
     steps = default.n_steps * default.num_envs * rollouts
 
     def race_env():
