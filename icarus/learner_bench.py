@@ -94,7 +94,10 @@ def bench_learner(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) 
     def build(env, train: TrainConfig):
         threads(train)
         model = build_model(VecNormalize(env, norm_obs=True, norm_reward=False), train)
-        model.learn(train.n_steps * train.num_envs)  # warm-up (and XLA's compilation)
+        # warm-up: XLA compiles the acting network and the update on the first rollouts
+        # (the overlapped update's parameters come back committed to another device)
+        for _ in range(2):
+            model.learn(train.n_steps * train.num_envs, reset_num_timesteps=False)
         return model, train
 
     models = {"default": build(race_env(), default), "baseline": build(race_env(), baseline),
