@@ -17,12 +17,13 @@ $(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 
 setup: $(BIN)/icarus
 
-# The main job: train a PPO pilot on straight-3 with the 1 M-step benchmark's recipe on MuJoCo
-# (a 300k-step run, flown from the track's start, hit the ground after the first gate),
-# evaluate it, then fly the shipped pretrained pilot (the 1 M-step straight-3 benchmark run).
+# The main job: train a PPO pilot on straight-3 with the default learner on MuJoCo, evaluate
+# it, then fly the shipped pretrained pilot. 2 M steps (about 80 s of training here): the
+# equal-learning benchmark's seed-0 run of this recipe passed 1 gate of 3 at 1 M steps and
+# flew 100 % from its 2 M-step checkpoint on (docs/results.md, "A faster learner").
 demo: setup
 	rm -rf out/demo-run
-	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 1000000 --seed 0 --out out/demo-run --eval-episodes 20
+	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 2000000 --seed 0 --out out/demo-run --eval-episodes 20
 	$(BIN)/icarus eval --policy out/demo-run --backend mujoco --track straight-3 --episodes 20 --seed 0 --json out/eval-demo-run.json
 	$(BIN)/icarus eval --policy pretrained --backend mujoco --track straight-3 --episodes 100 --seed 0 --json out/eval-pretrained.json
 

@@ -120,9 +120,23 @@ def _hover_like_actions(env, rng: np.random.Generator) -> np.ndarray:
     return actions
 
 
+#: What `icarus bench` measures when no --backend is given: the engines ICARUS ships.
+#: Plugins (a third-party simulator can take minutes per instance to build) and the mavlink
+#: client (it needs a simulator to talk to) are measured on request, by --backend.
+DEFAULT_BACKENDS = ("mujoco", "pybullet")
+#: Seconds a per-env loop may spend building its separate instances; past it the loop is
+#: timed on the instances built so far (recorded as ``instances``).
+PER_ENV_BUILD_BUDGET_S = 60.0
+
+
 def bench_stepping(backend: str, num_envs: int, mode: str, physics_hz: int, control_hz: int,
                    min_time: float = 0.3, repeats: int = 3, block: int = 20,
-                   drone: DroneParams = RACER) -> float:
+                   drone: DroneParams = RACER,
+                   build_budget_s: float = PER_ENV_BUILD_BUDGET_S,
+                   built: dict[str, int] | None = None) -> float:
+    """env-steps/s of ``num_envs`` drones, in one batched env or in a loop over separate
+    one-drone envs (``mode = "per_env"``; ``built["instances"]`` is set to how many were
+    built when ``build_budget_s`` cut the building short)."""
     from . import make_env
 
     overrides = {"physics_hz": physics_hz, "control_hz": control_hz, "drone": drone}
@@ -141,8 +155,13 @@ def bench_stepping(backend: str, num_envs: int, mode: str, physics_hz: int, cont
             return _timed_rate(step_block, min_time, repeats)
         finally:
             env.close()
-    envs = [make_env(backend, "circle-8", num_envs=1, seed=i, **overrides)
-            for i in range(num_envs)]
+    envs, start = [], time.perf_counter()
+    for i in range(num_envs):
+        envs.append(make_env(backend, "circle-8", num_envs=1, seed=i, **overrides))
+        if time.perf_counter() - start > build_budget_s and len(envs) < num_envs:
+            if built is not None:
+                built["instances"] = len(envs)
+            break
     for env in envs:
         env.reset()
     actions = _hover_like_actions(envs[0], rng)
@@ -267,15 +286,19 @@ def run_bench(backends: list[str], num_envs: tuple[int, ...] = NUM_ENVS,
         for physics_hz, control_hz in rates:
             for n in num_envs:
                 for mode in ("batched", "per_env"):
+                    built: dict[str, int] = {}
                     value = bench_stepping(backend, n, mode, physics_hz, control_hz,
-                                           min_time=min_time, repeats=repeats, drone=drone)
+                                           min_time=min_time, repeats=repeats, drone=drone,
+                                           built=built)
                     row = {"backend": backend, "num_envs": n, "mode": mode,
                            "physics_hz": physics_hz, "control_hz": control_hz,
-                           "env_steps_per_s": value}
+                           "env_steps_per_s": value, **built}
                     results.append(row)
                     if progress:
+                        cut = (f" (timed on {built['instances']} instances: building more "
+                               f"passed {PER_ENV_BUILD_BUDGET_S:.0f} s)" if built else "")
                         progress(f"{backend:<9} {mode:<8} n={n:<4} {physics_hz}/{control_hz} Hz: "
-                                 f"{value:>9,.0f} env-steps/s")
+                                 f"{value:>9,.0f} env-steps/s{cut}")
     report: dict[str, Any] = {"machine": _machine(), "drone": drone.name, "results": results}
     if drone_cost:
         cost_backend = "mujoco" if "mujoco" in backends else backends[0]

@@ -75,7 +75,6 @@ def bench_learner(backend: str = "mujoco", repeats: int = 3, rollouts: int = 2) 
     from .config import TrainConfig
     from .policies.learners import build_model
     from .policies.sb3.vecenv import RaceVecEnv
-
     from .training.threads import apply_thread_policy
 
     default = TrainConfig()

@@ -102,3 +102,34 @@ def test_provenance_marks_uncommitted_code(tmp_path, capsys):
     record = provenance("icarus x", root=str(repo))
     assert record["clean"] is False and "+" not in record["commit"]
     assert "clean=false" in capsys.readouterr().err
+
+
+def test_a_per_env_loop_is_timed_on_what_its_build_budget_allowed():
+    from icarus.bench import bench_stepping
+
+    built: dict[str, int] = {}
+    rate = bench_stepping("mujoco", 16, "per_env", 500, 50, min_time=0.01, repeats=1,
+                          build_budget_s=0.0, built=built)
+    assert built == {"instances": 1} and rate > 0
+    built = {}
+    bench_stepping("mujoco", 2, "per_env", 500, 50, min_time=0.01, repeats=1, built=built)
+    assert built == {}  # within the budget: every instance, nothing recorded
+
+
+def test_the_default_bench_measures_the_built_in_engines_only(tmp_path, monkeypatch):
+    """A plugin (crazyflow, installed by make setup) is measured only when named."""
+    import icarus.bench as bench
+    from icarus.cli import app
+
+    measured: list[str] = []
+
+    def fake_stepping(backend, *args, **kwargs):
+        measured.append(backend)
+        return 1.0
+
+    monkeypatch.setattr(bench, "bench_stepping", fake_stepping)
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(app, ["bench", "--num-envs", "1", "--no-sb3", "--no-learner",
+                                      "--no-drone-cost", "--json", str(out)])
+    assert result.exit_code == 0, result.stdout
+    assert set(measured) == {"mujoco", "pybullet"}

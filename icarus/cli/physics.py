@@ -232,7 +232,9 @@ def bench(
     json_out: JsonFigures = None,
     plot: Annotated[Path | None, typer.Option(help="Write the scaling plot (PNG).")] = None,
     backend: Annotated[
-        list[str] | None, typer.Option(help="Backend to measure (repeatable; default: all).")
+        list[str] | None, typer.Option(help="Backend to measure (repeatable; default: the "
+                                            "built-in engines, mujoco and pybullet; plugins "
+                                            "and mavlink by name).")
     ] = None,
     num_envs: Annotated[
         list[int] | None, typer.Option(help="Drone counts (repeatable; default 1 16 64 256).")
@@ -252,14 +254,14 @@ def bench(
     ] = True,
 ) -> None:
     """Env-steps/s of every backend, batched and per-env, and of SB3 PPO on top."""
-    from ..bench import NUM_ENVS, plot_scaling, provenance, run_bench, targets
+    from ..bench import DEFAULT_BACKENDS, NUM_ENVS, plot_scaling, provenance, run_bench, targets
     from ..drone import resolve_drone
     from ..evaluation import write_report
     from ..registry import backend_names, get_backend
 
     drone_params = resolve_drone(drone)
 
-    names = backend or backend_names()
+    names = backend or [name for name in DEFAULT_BACKENDS if name in backend_names()]
     for name in names:
         get_backend(name)
     counts = tuple(num_envs or NUM_ENVS)
