@@ -106,12 +106,17 @@ def main() -> None:
         for seed in args.seeds:
             for variant in variants:
                 data = _config(course, variant, seed, args.steps, args.early)
-                out = ROOT / "runs" / f"learner-{course}-{variant}-seed{seed}"
-                recipe = ROOT / "runs" / f"learner-{course}-{variant}-seed{seed}.toml"
-                recipe.parent.mkdir(parents=True, exist_ok=True)
-                recipe.write_text(write_toml(data))
+                tmp = ROOT / "runs" / f"learner-{course}-{variant}-seed{seed}.toml"
+                tmp.parent.mkdir(parents=True, exist_ok=True)
+                tmp.write_text(write_toml(data))
+                t = load_run_config(tmp).train
+                # named by what it trains, so a later default does not reuse this run
+                name = (f"learner-{course}-{t.learner}-{'x'.join(map(str, t.net_arch))}-"
+                        f"{'overlap' if t.overlap_update and t.learner == 'sbx' else 'serial'}"
+                        f"-seed{seed}")
+                out, recipe = ROOT / "runs" / name, ROOT / "runs" / f"{name}.toml"
+                tmp.replace(recipe)
                 config = load_run_config(recipe)
-                t = config.train
                 if not (out / "pilot.npz").is_file():
                     # one process per training: XLA's flags are set when JAX starts
                     command = [sys.executable, "-m", "icarus.cli", "train", "--config",
@@ -143,7 +148,9 @@ def main() -> None:
                            "train_wall_s": wall, "env_steps_per_s": steps / wall,
                            "eval": evals}
                     rows = [r for r in rows if not (
-                        r["course"] == course and r["variant"] == variant
+                        r["course"] == course and r["learner"] == t.learner
+                        and r["net_arch"] == list(t.net_arch)
+                        and r["overlap_update"] == t.overlap_update
                         and r["seed"] == seed and r["steps"] == steps)]
                     rows.append(row)
                     success = " / ".join(f"{m['success_rate_pct']:.0f} %"

@@ -89,10 +89,10 @@ class TrainConfig(BaseModel):
         "saturated pilot cannot learn to ease off; this cost pulls the mean back (0: off).",
     )
     net_arch: list[int] = Field(
-        default_factory=lambda: [128, 128],
+        default_factory=lambda: [256, 256],
         min_length=1, max_length=8, description="Hidden layer sizes of policy and value MLPs "
-        "(every shipped pilot has [256, 256], the default before the sbx learner; "
-        "docs/results.md, 'A faster learner', measures the two).",
+        "([128, 128] trains about 1.7x faster with the sbx learner but learned circle-8 "
+        "worse; docs/results.md, 'A faster learner').",
     )
     activation: Literal["tanh", "relu"] = Field("tanh", description="Hidden activation.")
     normalize_obs: bool = Field(

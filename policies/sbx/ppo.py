@@ -33,8 +33,6 @@ from stable_baselines3.common.utils import FloatSchedule, explained_variance
 
 from .networks import ActorCritic, JaxActorCriticPolicy, gaussian_entropy, gaussian_log_prob
 
-_NO_SHUFFLE = False
-
 
 def _optimizer(max_grad_norm) -> optax.GradientTransformation:
     # the learning rate is applied by hand (it changes every update; no re-trace)
@@ -94,7 +92,7 @@ def ppo_update(nets: ActorCritic, params, opt_state, key, data, lr, clip_range, 
         return (keep(new_p, p), keep(new_o, o), stopped), (loss, *aux, applied)
 
     def epoch(carry, epoch_key):
-        perm = jnp.arange(n) if _NO_SHUFFLE else jax.random.permutation(epoch_key, n)
+        perm = jax.random.permutation(epoch_key, n)
         carry, out = jax.lax.scan(step, carry, perm[: full * batch_size].reshape(full,
                                                                                 batch_size))
         if rest:
@@ -192,11 +190,6 @@ class SbxPPO(_SbxPPO):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "rollout_buffer", "_act", "_update",
                 "_pending"]
-
-    def set_env(self, env, force_reset: bool = True) -> None:
-        super().set_env(env, force_reset)
-        if hasattr(self, "policy") and getattr(self, "_act", None) is None:
-            self._compile()
 
     # --- the rollout ---------------------------------------------------------------------
 
