@@ -18,9 +18,8 @@ $(BIN)/icarus: pyproject.toml plugins/icarus-crazyflow/pyproject.toml
 setup: $(BIN)/icarus
 
 # The main job: train a PPO pilot on straight-3 with the default learner on MuJoCo, evaluate
-# it, then fly the shipped pretrained pilot. 2 M steps (about 80 s of training here): the
-# equal-learning benchmark's seed-0 run of this recipe passed 1 gate of 3 at 1 M steps and
-# flew 100 % from its 2 M-step checkpoint on (docs/results.md, "A faster learner").
+# it, then fly the shipped pretrained pilot. 2 M steps: at 1 M, seed 0 of this recipe
+# stayed short of the gates with both learners (docs/results.md, "A faster learner").
 demo: setup
 	rm -rf out/demo-run
 	$(BIN)/icarus train --backend mujoco --track straight-3 --steps 2000000 --seed 0 --out out/demo-run --eval-episodes 20
