@@ -6,7 +6,7 @@ For each learner, trains the straight-3 recipe alone, then two copies at once (t
 processes, seeds 0 and 1), each for --steps env steps, and records every run's env-steps/s
 (its own step count over its own wall time, from the run's final state). ``sbx`` is the
 default learner; ``sb3`` is stable-baselines3's PPO at its defaults (2 torch threads) with
-the same [128, 128] network. Writes benchmarks/results/contention.json.
+the same default network. Writes benchmarks/results/contention.json.
 """
 
 from __future__ import annotations
