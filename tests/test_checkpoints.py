@@ -190,6 +190,12 @@ def test_the_final_save_runs_with_signals_held_off(tmp_path, monkeypatch):
         return real(self)
 
     monkeypatch.setattr(Run, "save_final", save_final)
-    train(load_run_config(config_file, steps=512), tmp_path / "run", quiet=True)
-    assert seen == [(signal.SIG_IGN, signal.SIG_IGN)]
-    assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN
+    # a known handler first: a process started in the background (nohup ... &) inherits
+    # SIGINT already ignored, and restoring that would look like a leak
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        train(load_run_config(config_file, steps=512), tmp_path / "run", quiet=True)
+        assert seen == [(signal.SIG_IGN, signal.SIG_IGN)]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, previous)
